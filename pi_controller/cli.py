@@ -1,0 +1,138 @@
+"""`g2p-pi`: the rig daemon and its maintenance commands.
+
+    g2p-pi [serve] [--config FILE] [--rig NAME] [--clock real|virtual] [--bind EP] ...
+    g2p-pi keys init --keys DIR          create the daemon keypair (its secret stays here)
+    g2p-pi keys allow --keys DIR HOST.key   authorise a host's public key
+    g2p-pi selftest --config FILE        read every device, print a table, exit 1 on a fault
+    g2p-pi safe-off [--config FILE]      set every output off (systemd runs it after a stop)
+
+Errors are one line on stderr and exit status 1; `--debug` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+
+from pi_controller.config import load_config
+from pi_controller.errors import RigError
+from pi_controller.logs import setup_logging
+from protocol.keys import DAEMON_KEY, KeyFileError, allow_host, init_keys
+
+COMMANDS = ("serve", "keys", "selftest", "safe-off")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="g2p-pi", description="G2P rig daemon")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    serve = sub.add_parser("serve", help="run the daemon (the default command)")
+    serve.add_argument("--config", type=Path, help="TOML config file")
+    serve.add_argument("--rig", help="rig name: fake, hardware, sim, replay")
+    serve.add_argument("--clock", choices=("real", "virtual"))
+    serve.add_argument("--bind", help="command endpoint, e.g. tcp://127.0.0.1:0 (free port)")
+    serve.add_argument("--telemetry-bind", dest="telemetry_bind", help="telemetry PUB endpoint")
+    serve.add_argument("--journal", type=Path, help="journal directory")
+    serve.add_argument("--keys", type=Path, help="daemon key directory (enables CURVE)")
+    serve.add_argument("--insecure", action="store_true", default=None,
+                       help="allow a non-loopback bind without CURVE")
+    serve.add_argument("--ready-file", dest="ready_file", type=Path,
+                       help="write the bound endpoints here (JSON) once serving")
+    serve.add_argument("--seed", type=int, help="seed of the rig's sensor noise")
+    serve.set_defaults(func=cmd_serve)
+
+    keys = sub.add_parser("keys", help="CURVE keys of this daemon")
+    keys_sub = keys.add_subparsers(dest="keys_command", required=True)
+    k_init = keys_sub.add_parser("init", help="create the daemon keypair")
+    k_init.add_argument("--keys", type=Path, required=True)
+    k_init.add_argument("--force", action="store_true", help="replace an existing keypair")
+    k_init.set_defaults(func=cmd_keys_init)
+    k_allow = keys_sub.add_parser("allow", help="authorise a host public key")
+    k_allow.add_argument("--keys", type=Path, required=True)
+    k_allow.add_argument("host_key", type=Path)
+    k_allow.set_defaults(func=cmd_keys_allow)
+
+    selftest = sub.add_parser("selftest", help="read every device and report")
+    selftest.add_argument("--config", type=Path, required=True)
+    selftest.add_argument("--reads", type=int, default=3)
+    selftest.set_defaults(func=cmd_selftest)
+
+    safe_off = sub.add_parser("safe-off", help="set every output off")
+    safe_off.add_argument("--config", type=Path)
+    safe_off.add_argument("--rig", help="rig name (default: from the config)")
+    safe_off.set_defaults(func=cmd_safe_off)
+    return parser
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from pi_controller.server import Daemon
+
+    overrides = {k: getattr(args, k) for k in
+                 ("rig", "clock", "bind", "telemetry_bind", "journal", "keys", "insecure",
+                  "ready_file", "seed")}
+    config = load_config(args.config, overrides)
+    daemon = Daemon(config)
+    daemon.serve()
+    return 0
+
+
+def cmd_keys_init(args: argparse.Namespace) -> int:
+    public = init_keys(args.keys, DAEMON_KEY, force=args.force)
+    (args.keys / "authorized").mkdir(exist_ok=True)
+    print(f"daemon public key: {public} (copy it to each host; the secret stays here)")
+    print(f"authorise hosts with: g2p-pi keys allow --keys {args.keys} HOST.key")
+    return 0
+
+
+def cmd_keys_allow(args: argparse.Namespace) -> int:
+    target = allow_host(args.keys, args.host_key)
+    print(f"authorised {args.host_key} as {target}")
+    return 0
+
+
+def _rig_table(path: Path) -> dict:
+    try:
+        return dict(tomllib.loads(path.read_text()).get("rig", {}))
+    except FileNotFoundError:
+        raise RigError(f"--config: {path} does not exist") from None
+
+
+def cmd_selftest(args: argparse.Namespace) -> int:
+    from pi_controller.selftest import run_selftest
+
+    return run_selftest(_rig_table(args.config), reads=args.reads)
+
+
+def cmd_safe_off(args: argparse.Namespace) -> int:
+    from pi_controller.rigs import create_rig
+
+    config = load_config(args.config, {"rig": args.rig})
+    rig = create_rig(config.rig_name, config.rig)
+    with rig:
+        rig.off()
+    print(f"{config.rig_name}: every output set off")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    first = next((a for a in args_list if a != "--debug"), None)
+    if first is None or first not in COMMANDS and first not in ("-h", "--help"):
+        args_list.insert(1 if args_list[:1] == ["--debug"] else 0, "serve")
+    args = build_parser().parse_args(args_list)
+    setup_logging()
+    try:
+        return int(args.func(args))
+    except (RigError, KeyFileError, OSError, ValueError) as exc:
+        if args.debug:
+            raise
+        print(f"g2p-pi: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,52 @@
+"""Clocks for the fixed-rate loop: the real monotonic clock and a virtual lockstep clock."""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol
+
+
+class Clock(Protocol):
+    """Nanosecond time source that can wait for an absolute deadline."""
+
+    def now_ns(self) -> int: ...
+
+    def sleep_until(self, deadline_ns: int) -> None: ...
+
+
+class RealClock:
+    """perf_counter_ns, sleeping until `spin_ns` before the deadline and then spinning.
+
+    The spin absorbs the scheduler's wake-up latency (~0.1–1 ms on a loaded Linux box).
+    """
+
+    def __init__(self, spin_ns: int = 1_000_000) -> None:
+        self.spin_ns = spin_ns
+
+    def now_ns(self) -> int:
+        return time.perf_counter_ns()
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        coarse = (deadline_ns - self.spin_ns - time.perf_counter_ns()) / 1e9
+        if coarse > 0:
+            time.sleep(coarse)
+        while time.perf_counter_ns() < deadline_ns:
+            pass
+
+
+class VirtualClock:
+    """Lockstep time: waiting jumps straight to the deadline, so a run goes as fast as the
+    CPU allows and its timestamps are exactly the tick grid (deterministic)."""
+
+    def __init__(self, start_ns: int = 0) -> None:
+        self._now = start_ns
+
+    def now_ns(self) -> int:
+        return self._now
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        self._now = max(self._now, deadline_ns)
+
+    def advance(self, ns: int) -> None:
+        """Let virtual time pass (a test uses it to emulate slow work)."""
+        self._now += ns

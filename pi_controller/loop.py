@@ -1,0 +1,198 @@
+"""The fixed-rate loop (DESIGN §3): one activation sequence, one row per tick.
+
+Tick k has the absolute deadline t0 + k·T on the injected clock. A late tick is
+recorded and the grid is kept (no bunching to catch up). The loop writes each
+row into a preallocated array and hands its index to the journal writer through
+a queue; it never touches ZeroMQ or the disk. Whatever happens — the sequence
+ends, an abort, a fault, an exception — the outputs go back to idle tension.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import os
+import queue
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pi_controller.clock import Clock
+from pi_controller.errors import RigError, RigFault
+from pi_controller.rig import Rig
+from pi_controller.safety import SafetyGuard
+from protocol.columns import (
+    APPLIED,
+    DUTY,
+    ENERGY,
+    FLAG_CLAMPED,
+    FLAG_LATE,
+    FLAG_OVERRUN,
+    POWER,
+    REQUESTED,
+)
+
+log = logging.getLogger("g2p.loop")
+
+#: Sentinel put on the row queue when the loop has finished.
+DONE = -1
+
+
+@dataclass
+class RunPlan:
+    """Everything the loop needs for one run; activations already validated and clamped."""
+
+    run_id: str
+    requested: np.ndarray  #: N×3 as sent by the host
+    applied: np.ndarray  #: N×3 after the clamp
+    clamped: np.ndarray  #: (N,) bool, True where a value was clamped
+    rate_hz: float
+    idle_tension: float  #: activation held outside the sequence
+    settle_ticks: int = 0  #: ticks at idle tension before the sequence (not logged)
+    late_tolerance_ms: float = 2.0  #: a tick starting later than this is flagged late
+
+
+@dataclass
+class LoopResult:
+    """How the loop ended. `state` is complete, aborted or faulted."""
+
+    state: str
+    rows: int
+    fault_code: str | None = None
+    message: str | None = None
+    started_ns: int = 0
+    timing: dict[str, float] = field(default_factory=dict)
+
+
+def run_loop(
+    rig: Rig,
+    clock: Clock,
+    plan: RunPlan,
+    rows: np.ndarray,
+    row_queue: queue.SimpleQueue[int],
+    stop: threading.Event,
+    guard: SafetyGuard,
+) -> LoopResult:
+    """Execute `plan` on `rig`, filling `rows` (len ≥ N) and queueing each finished index.
+
+    `stop` aborts between ticks. Returns after idling the outputs; puts DONE last.
+    """
+    n = len(plan.applied)
+    period_ns = 1e9 / plan.rate_hz
+    late_ns = plan.late_tolerance_ms * 1e6
+    done = 0
+    state, fault_code, message = "complete", None, None
+    t0 = clock.now_ns()
+    try:
+        for k in range(plan.settle_ticks):
+            clock.sleep_until(t0 + round(k * period_ns))
+            rig.read()
+            rig.drive(np.full(3, plan.idle_tension))
+        t0 += round(plan.settle_ticks * period_ns)
+        for k in range(n):
+            if stop.is_set():
+                state, message = "aborted", "aborted on request"
+                break
+            deadline = t0 + round(k * period_ns)
+            clock.sleep_until(deadline)
+            start = clock.now_ns()
+            sample = rig.read()
+            guard.check(sample, k)
+            duty = rig.drive(plan.applied[k])
+            end = clock.now_ns()
+            lateness = start - deadline
+            flags = sample.flags
+            if plan.clamped[k]:
+                flags |= FLAG_CLAMPED
+            if lateness > late_ns:
+                flags |= FLAG_LATE
+            if end > t0 + round((k + 1) * period_ns):
+                flags |= FLAG_OVERRUN
+            row = rows[k]
+            row["tick"] = k
+            row["t_start_s"] = (start - t0) / 1e9
+            row["t_end_s"] = (end - t0) / 1e9
+            for m in range(3):
+                row[REQUESTED[m]] = plan.requested[k, m]
+                row[APPLIED[m]] = plan.applied[k, m]
+                row[DUTY[m]] = duty[m]
+                row[POWER[m]] = sample.power_w[m]
+                row[ENERGY[m]] = sample.energy_j[m]
+            row["hip_deg"] = sample.hip_deg
+            row["knee_deg"] = sample.knee_deg
+            row["treadmill_mm"] = sample.treadmill_mm
+            row["lateness_ms"] = lateness / 1e6
+            row["flags"] = flags
+            done = k + 1
+            row_queue.put(k)
+    except RigFault as exc:
+        state, fault_code, message = "faulted", exc.code, str(exc)
+    except RigError as exc:
+        state, fault_code, message = "faulted", "rig_error", f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # the outputs must go idle whatever broke
+        state, fault_code, message = "faulted", "internal", f"{type(exc).__name__}: {exc}"
+        log.exception("loop crashed in run %s", plan.run_id)
+    finally:
+        try:
+            rig.idle(plan.idle_tension)
+        finally:
+            row_queue.put(DONE)
+    return LoopResult(state, done, fault_code, message, t0, timing_stats(rows[:done], plan.rate_hz))
+
+
+def timing_stats(rows: np.ndarray, rate_hz: float) -> dict[str, float]:
+    """Achieved rate, period jitter and lateness percentiles of a run's rows (ms, Hz)."""
+    if len(rows) == 0:
+        return {}
+    late = rows["lateness_ms"]
+    stats = {
+        "lateness_p50_ms": float(np.percentile(late, 50)),
+        "lateness_p99_ms": float(np.percentile(late, 99)),
+        "lateness_max_ms": float(late.max()),
+        "late_ticks": int(np.count_nonzero(rows["flags"] & FLAG_LATE)),
+        "overruns": int(np.count_nonzero(rows["flags"] & FLAG_OVERRUN)),
+        "target_rate_hz": rate_hz,
+    }
+    if len(rows) > 1:
+        periods = np.diff(rows["t_start_s"]) * 1e3
+        stats["period_mean_ms"] = float(periods.mean())
+        stats["period_std_ms"] = float(periods.std())
+        stats["achieved_rate_hz"] = float(1e3 / periods.mean())
+    return stats
+
+
+def apply_realtime(enable: bool, cpu: int | None = None, priority: int = 50) -> list[str]:
+    """Best-effort real-time settings for the calling thread; returns what happened, one
+    line per setting ("applied ..." or "refused ...") for the daemon's log."""
+    report: list[str] = []
+    if not enable:
+        return ["real-time settings disabled by config"]
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        report.append(f"applied SCHED_FIFO priority {priority}")
+    except (OSError, AttributeError) as exc:
+        report.append(f"refused SCHED_FIFO: {exc}")
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            report.append(f"applied CPU affinity {cpu}")
+        except (OSError, AttributeError) as exc:
+            report.append(f"refused CPU affinity {cpu}: {exc}")
+    return report
+
+
+class GcPaused:
+    """Context manager: garbage collection off for the duration of a run (if enabled)."""
+
+    def __init__(self, enable: bool) -> None:
+        self.enable = enable
+        self._was = gc.isenabled()
+
+    def __enter__(self) -> None:
+        if self.enable:
+            gc.disable()
+
+    def __exit__(self, *exc: object) -> None:
+        if self.enable and self._was:
+            gc.enable()

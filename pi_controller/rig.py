@@ -1,0 +1,145 @@
+"""The `Rig` interface: what the 78 Hz loop needs from a plant, real or simulated.
+
+A run goes: `begin_run` (the whole sequence is known up front and the rig may
+refuse it), then once per tick `read` followed by `drive`, then `end_run`. Outside
+runs the daemon calls `idle` (minimum tension) and `off` (outputs off). `close` is
+idempotent. Simulated rigs advance their plant by one tick period inside `read`,
+so a run is deterministic whatever clock paces the loop.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Any, Self
+
+import numpy as np
+
+from protocol.columns import (
+    FLAG_HIP_INVALID,
+    FLAG_KNEE_INVALID,
+    FLAG_OVERCURRENT,
+    FLAG_POWER_INVALID,
+    FLAG_TREADMILL_INVALID,
+)
+
+N_MOTORS = 3
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One reading of every sensor, taken at the start of a tick.
+
+    Angles in degrees, belt position in mm since the run began (backward positive),
+    power in W averaged since the previous read, energy in J since the previous read.
+    `flags` is a bit set of the FLAG_* values of `protocol.columns` marking readings
+    that are not valid (an invalid angle repeats the last good value).
+    """
+
+    hip_deg: float
+    knee_deg: float
+    treadmill_mm: float
+    power_w: tuple[float, float, float]
+    energy_j: tuple[float, float, float]
+    flags: int = 0
+
+    @property
+    def hip_ok(self) -> bool:
+        return not self.flags & FLAG_HIP_INVALID
+
+    @property
+    def knee_ok(self) -> bool:
+        return not self.flags & FLAG_KNEE_INVALID
+
+    @property
+    def treadmill_ok(self) -> bool:
+        return not self.flags & FLAG_TREADMILL_INVALID
+
+    @property
+    def power_ok(self) -> bool:
+        return not self.flags & (FLAG_POWER_INVALID | FLAG_OVERCURRENT)
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """An optional start_run field a rig accepts (advertised in hello).
+
+    `kind` is the wire type ("str", "float", "int", "map"); `choices` lists the
+    allowed values of a "str" feature; `doc` says what it does, with units.
+    """
+
+    kind: str
+    doc: str
+    choices: tuple[str, ...] = ()
+    default: Any = None
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"kind": self.kind, "doc": self.doc, "choices": list(self.choices),
+                "default": self.default}
+
+
+@dataclass(frozen=True)
+class RigCapabilities:
+    """What a rig can do: its name, config (hashed into hello), rates and run features."""
+
+    name: str
+    config: Mapping[str, Any]
+    min_rate_hz: float = 1.0
+    max_rate_hz: float = 500.0
+    features: Mapping[str, FeatureSpec] = field(default_factory=dict)
+
+
+class Rig(abc.ABC):
+    """A plant with three motor outputs and the paper's sensors."""
+
+    @abc.abstractmethod
+    def capabilities(self) -> RigCapabilities:
+        """Describe the rig; constant for its lifetime."""
+
+    @abc.abstractmethod
+    def begin_run(
+        self, run_id: str, activations: np.ndarray, options: Mapping[str, Any], rate_hz: float
+    ) -> None:
+        """Prepare a run of `activations` (N×3, already validated and clamped) at `rate_hz`.
+
+        `options` holds only advertised features. Raises `RunRefused` naming the
+        field when the rig cannot do it; nothing moves before this returns.
+        """
+
+    @abc.abstractmethod
+    def read(self) -> Sample:
+        """Read every sensor once. Device failures become flags, not exceptions;
+        a `RigFault` aborts the run."""
+
+    @abc.abstractmethod
+    def drive(self, activations: np.ndarray) -> np.ndarray:
+        """Write one tick's activations (shape (3,), in [0, 1]); return the duties written."""
+
+    @abc.abstractmethod
+    def idle(self, tension: float) -> None:
+        """Hold every motor at `tension` (the minimum of the band, so tendons stay taut)."""
+
+    @abc.abstractmethod
+    def off(self) -> None:
+        """Set every output off (duty 0)."""
+
+    @abc.abstractmethod
+    def end_run(self) -> None:
+        """Finish the current run (the loop has already idled the outputs)."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Turn outputs off and release every device. Safe to call twice."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

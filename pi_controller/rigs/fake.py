@@ -1,0 +1,220 @@
+"""The `fake` rig: a small deterministic plant in pure Python + numpy, for fast tests.
+
+Joints follow a first-order response toward the posture where the tendon torque
+(through the paper's moment-arm sign pattern) balances a return spring; the belt
+moves with the foot while the foot is below the belt line. It has seeded sensor
+noise and fault injection. It is a test double for the daemon, never a stand-in
+for the physics (that is the MuJoCo `sim` rig).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from pi_controller.errors import ConfigError, RunRefused
+from pi_controller.faults import FaultSpec, active_faults, parse_faults
+from pi_controller.rig import FeatureSpec, Rig, RigCapabilities, Sample
+from pi_controller.units import amt203_counts_to_deg, amt203_deg_to_counts
+from protocol.columns import (
+    FLAG_HIP_INVALID,
+    FLAG_KNEE_INVALID,
+    FLAG_OVERCURRENT,
+    FLAG_POWER_INVALID,
+)
+
+#: Moment-arm signs, rows (hip, knee), columns (M0, M1, M2): M1 hip anticlockwise only;
+#: M0 hip clockwise and knee anticlockwise; M2 both clockwise (anticlockwise positive).
+MOMENT_ARM_SIGNS = np.array([[-1.0, 1.0, -1.0], [1.0, 0.0, -1.0]])
+
+
+@dataclass(frozen=True)
+class FakeParams:
+    """Parameters of the fake plant (all may be overridden from the `[rig]` table)."""
+
+    gain_deg: float = 60.0  #: joint deflection per unit of net normalised tendon torque, degrees
+    time_constant_s: float = 0.08  #: first-order response time of the joints, s
+    hip_rest_deg: float = 0.0  #: hip angle with balanced tendons, degrees
+    knee_rest_deg: float = 10.0  #: knee angle with balanced tendons, degrees
+    thigh_mm: float = 200.0  #: hip-to-knee length, mm
+    shank_mm: float = 200.0  #: knee-to-foot length, mm
+    belt_depth_mm: float = 395.0  #: the foot drives the belt when this far below the hip, mm
+    noise_deg: float = 0.05  #: standard deviation of the angle noise before quantisation, degrees
+    idle_power_w: float = 0.4  #: electrical power of a motor at zero activation, W
+    power_per_activation_w: float = 6.0  #: extra power at full activation (scales with a²), W
+    overcurrent_power_w: float = 40.0  #: power reported while an overcurrent fault is injected, W
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> FakeParams:
+        known = {f.name for f in fields(cls)}
+        values: dict[str, float] = {}
+        for key, value in config.items():
+            if key not in known:
+                raise ConfigError(f"rig.{key}: unknown fake rig parameter")
+            if not isinstance(value, int | float) or not math.isfinite(value):
+                raise ConfigError(f"rig.{key}: must be a finite number, got {value!r}")
+            values[key] = float(value)
+        params = cls(**values)
+        if params.time_constant_s <= 0:
+            raise ConfigError("rig.time_constant_s: must be positive")
+        return params
+
+
+class FakeRig(Rig):
+    """Deterministic plant stepped by one tick period per `read()`."""
+
+    def __init__(self, params: FakeParams, faults: tuple[FaultSpec, ...] = (), seed: int = 0):
+        self._params = params
+        self._config_faults = faults
+        self._seed = seed
+        self._closed = False
+        self._duty = np.zeros(3)
+        self._reset_state()
+        self._run_faults: tuple[FaultSpec, ...] = ()
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any], *, seed: int = 0) -> FakeRig:
+        config = dict(config)
+        faults = parse_faults(config.pop("faults", None), "rig.faults")
+        return cls(FakeParams.from_config(config), faults, seed)
+
+    # -- Rig interface -----------------------------------------------------------------
+
+    def capabilities(self) -> RigCapabilities:
+        return RigCapabilities(
+            name="fake",
+            config={"params": asdict(self._params),
+                    "faults": [asdict(f) for f in self._config_faults]},
+            min_rate_hz=1.0,
+            max_rate_hz=1000.0,
+            features={
+                "fault": FeatureSpec(
+                    "map", "inject a fault for this run: {kind, device, from_tick, to_tick}"
+                ),
+            },
+        )
+
+    def begin_run(
+        self, run_id: str, activations: np.ndarray, options: Mapping[str, Any], rate_hz: float
+    ) -> None:
+        caps = self.capabilities()
+        if not caps.min_rate_hz <= rate_hz <= caps.max_rate_hz:
+            raise RunRefused(
+                f"rate_hz: {rate_hz} Hz is outside {caps.min_rate_hz}..{caps.max_rate_hz} Hz",
+                field="rate_hz",
+            )
+        unknown = set(options) - set(caps.features)
+        if unknown:
+            name = sorted(unknown)[0]
+            raise RunRefused(f"{name}: the fake rig has no such feature", field=name)
+        try:
+            run_faults = parse_faults(options.get("fault"), "fault")
+        except ConfigError as exc:
+            raise RunRefused(str(exc), field="fault") from None
+        self._run_faults = self._config_faults + run_faults
+        self._period_s = 1.0 / rate_hz
+        self._tick = 0
+        self._rng = np.random.default_rng([self._seed, _stable_hash(run_id)])
+        self._treadmill_mm = 0.0
+
+    def read(self) -> Sample:
+        p = self._params
+        dt = self._period_s
+        faults = active_faults(self._run_faults, self._tick)
+        # Plant step over one tick with the duties of the previous tick.
+        torque = MOMENT_ARM_SIGNS @ self._duty
+        target = np.array([p.hip_rest_deg, p.knee_rest_deg]) + p.gain_deg * torque
+        alpha = 1.0 - math.exp(-dt / p.time_constant_s)
+        old_foot_x = self._foot_x_mm()
+        self._q_deg = self._q_deg + alpha * (target - self._q_deg)
+        if self._foot_depth_mm() >= p.belt_depth_mm:
+            # Backward (−x) foot travel during contact drives the belt backward (positive).
+            self._treadmill_mm += old_foot_x - self._foot_x_mm()
+        self._tick += 1
+
+        flags = 0
+        angles = []
+        for j, joint in enumerate(("hip", "knee")):
+            if ("encoder_timeout", joint) in faults:
+                flags |= FLAG_HIP_INVALID if j == 0 else FLAG_KNEE_INVALID
+                angles.append(self._last_deg[j])
+                continue
+            if ("stuck", joint) in faults:
+                angles.append(self._last_deg[j])
+                continue
+            noisy = self._q_deg[j] + self._rng.normal(0.0, p.noise_deg)
+            deg = amt203_counts_to_deg(amt203_deg_to_counts(noisy))
+            self._last_deg[j] = deg
+            angles.append(deg)
+        power = p.idle_power_w + p.power_per_activation_w * self._duty**2
+        for m, motor in enumerate(("m0", "m1", "m2")):
+            if ("power_missing", motor) in faults:
+                flags |= FLAG_POWER_INVALID
+                power[m] = 0.0
+            elif ("overcurrent", motor) in faults:
+                flags |= FLAG_OVERCURRENT
+                power[m] = p.overcurrent_power_w
+        treadmill = self._last_treadmill if ("stuck", "treadmill") in faults else self._treadmill_mm
+        self._last_treadmill = treadmill
+        energy = power * dt
+        return Sample(
+            hip_deg=angles[0],
+            knee_deg=angles[1],
+            treadmill_mm=float(treadmill),
+            power_w=(float(power[0]), float(power[1]), float(power[2])),
+            energy_j=(float(energy[0]), float(energy[1]), float(energy[2])),
+            flags=flags,
+        )
+
+    def drive(self, activations: np.ndarray) -> np.ndarray:
+        self._duty = np.clip(np.asarray(activations, dtype=float), 0.0, 1.0)
+        return self._duty.copy()
+
+    def idle(self, tension: float) -> None:
+        self._duty = np.full(3, float(tension))
+
+    def off(self) -> None:
+        self._duty = np.zeros(3)
+
+    def end_run(self) -> None:
+        self._run_faults = ()
+
+    def close(self) -> None:
+        if not self._closed:
+            self.off()
+            self._closed = True
+
+    # -- helpers -----------------------------------------------------------------------
+
+    @property
+    def duties(self) -> np.ndarray:
+        """The duties currently written (for tests of the daemon's safety paths)."""
+        return self._duty.copy()
+
+    def _reset_state(self) -> None:
+        p = self._params
+        self._q_deg = np.array([p.hip_rest_deg, p.knee_rest_deg])
+        self._last_deg = [p.hip_rest_deg, p.knee_rest_deg]
+        self._treadmill_mm = 0.0
+        self._last_treadmill = 0.0
+        self._period_s = 1.0 / 78.0
+        self._tick = 0
+        self._rng = np.random.default_rng(self._seed)
+
+    def _foot_x_mm(self) -> float:
+        q1, q2 = np.radians(self._q_deg)
+        return float(self._params.thigh_mm * math.sin(q1) + self._params.shank_mm * math.sin(q1 + q2))
+
+    def _foot_depth_mm(self) -> float:
+        q1, q2 = np.radians(self._q_deg)
+        return float(self._params.thigh_mm * math.cos(q1) + self._params.shank_mm * math.cos(q1 + q2))
+
+
+def _stable_hash(text: str) -> int:
+    """A process-independent integer from a string (Python's hash() is salted per process)."""
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little")

@@ -1,0 +1,108 @@
+"""Safety owned by the daemon (DESIGN §4): validation and clamping before anything moves,
+and the per-tick guard that turns dangerous readings into a recorded fault."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pi_controller.errors import RigFault
+from pi_controller.rig import N_MOTORS, Sample
+from protocol.columns import FLAG_HIP_INVALID, FLAG_KNEE_INVALID, FLAG_OVERCURRENT
+from protocol.errors import ErrorCode, ProtocolError
+
+
+def validate_activations(activations: object, max_ticks: int) -> np.ndarray:
+    """Return the sequence as float64 N×3 or raise ProtocolError naming the problem.
+
+    Checks: a numeric array, shape N×3 with N ≥ 1, N ≤ max_ticks, finite, within [0, 1].
+    """
+    if not isinstance(activations, np.ndarray):
+        raise ProtocolError(ErrorCode.BAD_ACTIVATIONS, "activations must be an array")
+    if activations.dtype.kind not in "fiu":
+        raise ProtocolError(
+            ErrorCode.BAD_ACTIVATIONS, f"activations must be numeric, got dtype {activations.dtype}"
+        )
+    if activations.ndim != 2 or activations.shape[1] != N_MOTORS or activations.shape[0] == 0:
+        raise ProtocolError(
+            ErrorCode.BAD_ACTIVATIONS,
+            f"activations must have shape N×{N_MOTORS} with N ≥ 1, got {activations.shape}",
+        )
+    if activations.shape[0] > max_ticks:
+        raise ProtocolError(
+            ErrorCode.TOO_LONG,
+            f"{activations.shape[0]} ticks is over the maximum run length of {max_ticks}",
+        )
+    arr = activations.astype(np.float64)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise ProtocolError(
+            ErrorCode.BAD_ACTIVATIONS, f"activations[{row}, {col}] is not finite ({arr[row, col]})"
+        )
+    outside = (arr < 0.0) | (arr > 1.0)
+    if outside.any():
+        row, col = np.argwhere(outside)[0]
+        raise ProtocolError(
+            ErrorCode.BAD_ACTIVATIONS,
+            f"activations[{row}, {col}] = {arr[row, col]} is outside [0, 1]",
+        )
+    return arr
+
+
+def clamp(activations: np.ndarray, low: float, high: float) -> tuple[np.ndarray, np.ndarray]:
+    """Clamp into the tension band; return (applied, per-tick clamped mask)."""
+    applied = np.clip(activations, low, high)
+    return applied, np.any(applied != activations, axis=1)
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Per-tick limits; a violation aborts the run with a fault."""
+
+    hip_deg: tuple[float, float] = (-135.0, 135.0)  #: hip soft limits, degrees
+    knee_deg: tuple[float, float] = (-160.0, 160.0)  #: knee soft limits, degrees
+    max_encoder_failures: int = 5  #: consecutive bad reads of one joint before a fault
+    max_jump_deg: float = 45.0  #: a larger change between ticks counts as a bad read, degrees
+    max_power_w: float = 30.0  #: per-motor electrical power limit, W
+
+
+class SafetyGuard:
+    """Checks every sample of a run; raises RigFault on a violation."""
+
+    def __init__(self, limits: SafetyLimits) -> None:
+        self.limits = limits
+        self._failures = [0, 0]
+        self._last: list[float | None] = [None, None]
+
+    def check(self, sample: Sample, tick: int) -> None:
+        lim = self.limits
+        for j, (name, value, flag, (lo, hi)) in enumerate(
+            (
+                ("hip", sample.hip_deg, FLAG_HIP_INVALID, lim.hip_deg),
+                ("knee", sample.knee_deg, FLAG_KNEE_INVALID, lim.knee_deg),
+            )
+        ):
+            last = self._last[j]
+            jump = last is not None and abs(value - last) > lim.max_jump_deg
+            if sample.flags & flag or jump or not math.isfinite(value):
+                self._failures[j] += 1
+                if self._failures[j] >= lim.max_encoder_failures:
+                    raise RigFault(
+                        "encoder_failure",
+                        f"{name} encoder: {self._failures[j]} consecutive bad reads at tick {tick}",
+                    )
+                continue
+            self._failures[j] = 0
+            self._last[j] = value
+            if not lo <= value <= hi:
+                raise RigFault(
+                    "joint_limit",
+                    f"{name} at {value:.1f}° is outside its soft limits [{lo}, {hi}] at tick {tick}",
+                )
+        over = [m for m in range(N_MOTORS) if sample.power_w[m] > lim.max_power_w]
+        if sample.flags & FLAG_OVERCURRENT or over:
+            which = ", ".join(f"m{m} {sample.power_w[m]:.1f} W" for m in over) or "flagged"
+            raise RigFault("overcurrent", f"over-current at tick {tick}: {which}")

@@ -1,0 +1,85 @@
+"""The run log: one row per loop tick, the CSV-equivalent table of the paper's rig.
+
+Both sides name columns from here: the daemon's journal, the `fetch` reply, the
+host's session files and every reader of them. Times are seconds since the
+run's first tick; activations and duties are fractions in [0, 1].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+MOTORS = ("m0", "m1", "m2")
+
+#: (column name, numpy dtype string, unit / meaning)
+LOG_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("tick", "<u4", "tick index from 0"),
+    ("t_start_s", "<f8", "tick start, s since the run's first deadline"),
+    ("t_end_s", "<f8", "tick end (outputs written), s since the run's first deadline"),
+    *((f"req_{m}", "<f8", f"requested activation of {m}, [0, 1]") for m in MOTORS),
+    *((f"act_{m}", "<f8", f"applied activation of {m} after the clamp, [0, 1]") for m in MOTORS),
+    *((f"duty_{m}", "<f8", f"PWM duty written for {m}, [0, 1]") for m in MOTORS),
+    ("hip_deg", "<f8", "proximal joint angle, degrees"),
+    ("knee_deg", "<f8", "distal joint angle, degrees"),
+    ("treadmill_mm", "<f8", "belt position since the run start, mm, backward (propulsion) positive"),
+    *((f"power_{m}_w", "<f8", f"mean electrical power of {m} over the tick, W") for m in MOTORS),
+    *((f"energy_{m}_j", "<f8", f"electrical energy of {m} over the tick, J") for m in MOTORS),
+    ("lateness_ms", "<f8", "tick start minus its deadline, ms"),
+    ("flags", "<u4", "bit set of FLAG_* values"),
+)
+
+COLUMN_NAMES: tuple[str, ...] = tuple(name for name, _, _ in LOG_COLUMNS)
+
+#: numpy structured dtype of one row, as stored in the journal's rows.bin.
+ROW_DTYPE = np.dtype([(name, dtype) for name, dtype, _ in LOG_COLUMNS])
+
+REQUESTED = tuple(f"req_{m}" for m in MOTORS)
+APPLIED = tuple(f"act_{m}" for m in MOTORS)
+DUTY = tuple(f"duty_{m}" for m in MOTORS)
+POWER = tuple(f"power_{m}_w" for m in MOTORS)
+ENERGY = tuple(f"energy_{m}_j" for m in MOTORS)
+
+# Per-row flags.
+FLAG_HIP_INVALID = 1 << 0  #: hip encoder read failed; hip_deg repeats the last good value
+FLAG_KNEE_INVALID = 1 << 1  #: knee encoder read failed; knee_deg repeats the last good value
+FLAG_TREADMILL_INVALID = 1 << 2  #: treadmill counter unavailable
+FLAG_POWER_INVALID = 1 << 3  #: a power sensor did not answer; its power/energy are 0
+FLAG_CLAMPED = 1 << 4  #: the requested activation was clamped into the tension band
+FLAG_LATE = 1 << 5  #: the tick started later than the lateness tolerance
+FLAG_OVERRUN = 1 << 6  #: the tick's work ran past the next deadline
+FLAG_OVERCURRENT = 1 << 7  #: a motor exceeded its power limit on this tick
+
+FLAG_NAMES: dict[int, str] = {
+    FLAG_HIP_INVALID: "hip_invalid",
+    FLAG_KNEE_INVALID: "knee_invalid",
+    FLAG_TREADMILL_INVALID: "treadmill_invalid",
+    FLAG_POWER_INVALID: "power_invalid",
+    FLAG_CLAMPED: "clamped",
+    FLAG_LATE: "late",
+    FLAG_OVERRUN: "overrun",
+    FLAG_OVERCURRENT: "overcurrent",
+}
+
+
+def empty_rows(n: int) -> np.ndarray:
+    """A zeroed structured array of `n` log rows."""
+    return np.zeros(n, dtype=ROW_DTYPE)
+
+
+def rows_to_columns(rows: np.ndarray) -> dict[str, np.ndarray]:
+    """Split a structured row array into contiguous per-column arrays (the wire form)."""
+    return {name: np.ascontiguousarray(rows[name]) for name in COLUMN_NAMES}
+
+
+def columns_to_rows(columns: dict[str, np.ndarray]) -> np.ndarray:
+    """Join per-column arrays back into a structured row array; raises ValueError on a mismatch."""
+    missing = [name for name in COLUMN_NAMES if name not in columns]
+    if missing:
+        raise ValueError(f"log is missing columns: {', '.join(missing)}")
+    lengths = {len(columns[name]) for name in COLUMN_NAMES}
+    if len(lengths) != 1:
+        raise ValueError(f"log columns have different lengths: {sorted(lengths)}")
+    rows = empty_rows(lengths.pop())
+    for name in COLUMN_NAMES:
+        rows[name] = columns[name]
+    return rows

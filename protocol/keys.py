@@ -1,0 +1,101 @@
+"""CURVE key files and the allow-list directory (docs/protocol.md §Security).
+
+A keypair is two files in ZeroMQ's certificate format: NAME.key (public, safe to
+copy) and NAME.key_secret (secret, mode 0600, never leaves its machine). The
+daemon's key directory holds `daemon.key`, `daemon.key_secret` and `authorized/`,
+the allow-list of host public keys. A host's key directory holds `host.key` and
+`host.key_secret`.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import zmq
+import zmq.auth
+
+DAEMON_KEY = "daemon"
+HOST_KEY = "host"
+ALLOW_DIR = "authorized"
+
+
+class KeyFileError(ValueError):
+    """A key file or directory is missing or malformed; the message names the path."""
+
+
+@dataclass(frozen=True)
+class KeyPair:
+    public: bytes  #: Z85-encoded 32-byte public key
+    secret: bytes | None  #: Z85-encoded secret key, None when only the public file was read
+
+
+def init_keys(directory: Path, name: str, *, force: bool = False) -> Path:
+    """Create NAME.key / NAME.key_secret in `directory`; refuse to overwrite unless forced."""
+    directory.mkdir(parents=True, exist_ok=True)
+    public = directory / f"{name}.key"
+    secret = directory / f"{name}.key_secret"
+    if (public.exists() or secret.exists()) and not force:
+        raise KeyFileError(f"{public} already exists (use --force to replace it)")
+    for stale in (public, secret):
+        stale.unlink(missing_ok=True)
+    zmq.auth.create_certificates(str(directory), name)
+    os.chmod(secret, 0o600)
+    return public
+
+
+def load_public(path: Path) -> bytes:
+    """Read a public key file, with a clear error naming the file."""
+    return _load(path).public
+
+
+def load_keypair(directory: Path, name: str) -> KeyPair:
+    """Read NAME.key_secret (which carries both keys) from `directory`."""
+    pair = _load(directory / f"{name}.key_secret")
+    if pair.secret is None:
+        raise KeyFileError(f"{directory / (name + '.key_secret')} holds no secret key")
+    return pair
+
+
+def _load(path: Path) -> KeyPair:
+    if not path.is_file():
+        raise KeyFileError(f"key file {path} does not exist")
+    try:
+        public, secret = zmq.auth.load_certificate(str(path))
+    except Exception as exc:
+        raise KeyFileError(f"key file {path} is not a ZeroMQ certificate: {exc}") from None
+    if public is None or len(public) != 40:
+        raise KeyFileError(f"key file {path} holds no valid public key")
+    return KeyPair(public, secret)
+
+
+def allow_host(daemon_dir: Path, host_public: Path) -> Path:
+    """Copy a host's public key file into the daemon's allow-list."""
+    load_public(host_public)
+    allow = daemon_dir / ALLOW_DIR
+    allow.mkdir(parents=True, exist_ok=True)
+    target = allow / host_public.name
+    if target.exists():
+        target = allow / f"{host_public.stem}-{load_public(host_public)[:8].decode()}.key"
+    shutil.copyfile(host_public, target)
+    return target
+
+
+def check_allow_dir(directory: Path) -> list[bytes]:
+    """Validate the allow-list directory and return its public keys.
+
+    zmq.auth only logs a bad directory and then silently denies every client, so
+    every problem here is an error: the directory must exist and hold at least one
+    *.key file, and every *.key file must parse.
+    """
+    if not directory.is_dir():
+        raise KeyFileError(f"allow-list directory {directory} does not exist")
+    files = sorted(directory.glob("*.key"))
+    if not files:
+        raise KeyFileError(
+            f"allow-list directory {directory} holds no *.key files: "
+            "add a host with `g2p-pi keys allow HOST.key`"
+        )
+    return [load_public(f) for f in files]

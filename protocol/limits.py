@@ -1,0 +1,31 @@
+"""Size limits of the wire protocol. See docs/protocol.md §Limits."""
+
+from __future__ import annotations
+
+#: Largest message the application accepts; a bigger one (under MAX_SOCKET_BYTES) gets
+#: a `too_large` error reply.
+MAX_MESSAGE_BYTES = 16 * 1024 * 1024
+#: ZMQ_MAXMSGSIZE on every socket: libzmq drops the connection on a bigger message.
+MAX_SOCKET_BYTES = 32 * 1024 * 1024
+#: Longest run_id.
+MAX_RUN_ID_LEN = 96
+#: Rows per fetch chunk (a 23,400-row babble arrives in 3 chunks).
+DEFAULT_FETCH_ROWS = 10_000
+#: Most rows one fetch may ask for.
+MAX_FETCH_ROWS = 50_000
+#: Bytes of envelope and field overhead allowed for on top of a run's activation array.
+ENVELOPE_OVERHEAD_BYTES = 64 * 1024
+
+
+def start_run_bytes(max_ticks: int) -> int:
+    """Upper bound of an encoded start_run carrying `max_ticks` × 3 float64 activations."""
+    return max_ticks * 3 * 8 + ENVELOPE_OVERHEAD_BYTES
+
+
+def check_run_fits(max_ticks: int) -> None:
+    """Raise ValueError if the longest allowed run cannot travel in one message."""
+    if start_run_bytes(max_ticks) > MAX_MESSAGE_BYTES:
+        raise ValueError(
+            f"max run length of {max_ticks} ticks needs {start_run_bytes(max_ticks)} bytes, over "
+            f"the {MAX_MESSAGE_BYTES}-byte message limit"
+        )

@@ -1,0 +1,168 @@
+"""The versioned envelope and the schema of every message (docs/protocol.md).
+
+An envelope is a msgpack map `{v, type, id, ts, body}`. Unknown envelope and body
+fields are ignored; a missing or mistyped known field is `bad_message`; an
+unknown type is `unknown_type`; a version we do not serve is `unsupported_version`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import os
+import re
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from protocol import codec
+from protocol.errors import ErrorCode, ProtocolError
+from protocol.limits import MAX_MESSAGE_BYTES, MAX_RUN_ID_LEN
+
+PROTOCOL_VERSION = 1
+SUPPORTED_VERSIONS = frozenset({1})
+
+RUN_ID_RE = re.compile(r"[A-Za-z0-9_.-]{1,%d}" % MAX_RUN_ID_LEN)
+
+
+@dataclass(frozen=True)
+class Field:
+    """One body field: its wire type(s) and whether it must be present."""
+
+    types: tuple[type, ...]
+    required: bool = False
+
+
+_STR = (str,)
+_NUM = (int, float)
+_INT = (int,)
+_MAP = (dict,)
+_ARRAY = (np.ndarray,)
+
+#: Requests the daemon accepts (host → daemon).
+REQUESTS: dict[str, dict[str, Field]] = {
+    "hello": {},
+    "start_run": {
+        "run_id": Field(_STR, True),
+        "activations": Field(_ARRAY, True),
+        "rate_hz": Field(_NUM),
+        "options": Field(_MAP),
+    },
+    "status": {"run_id": Field(_STR)},
+    "fetch": {"run_id": Field(_STR, True), "offset": Field(_INT), "max_rows": Field(_INT)},
+    "list_runs": {},
+    "abort": {"run_id": Field(_STR, True)},
+    "estop": {"reason": Field(_STR)},
+    "clear_estop": {},
+}
+
+#: Messages the daemon sends (replies on the command socket, telemetry on PUB).
+REPLIES = frozenset({f"{name}_reply" for name in REQUESTS} | {"error", "telemetry"})
+
+_ids = itertools.count(1)
+_id_prefix = f"{os.getpid():x}-{os.urandom(3).hex()}"
+
+
+def new_id() -> str:
+    """A message id unique within this process's lifetime (pid + random + counter)."""
+    return f"{_id_prefix}-{next(_ids)}"
+
+
+@dataclass
+class Envelope:
+    """A decoded message. `id` of a reply repeats the id of its request."""
+
+    type: str
+    body: dict[str, Any] = field(default_factory=dict)
+    id: str = field(default_factory=new_id)
+    v: int = PROTOCOL_VERSION
+    ts: float = field(default_factory=time.time)
+
+    def encode(self) -> bytes:
+        return codec.encode({"v": self.v, "type": self.type, "id": self.id, "ts": self.ts,
+                             "body": self.body})
+
+
+def reply_to(request: Envelope, body: Mapping[str, Any]) -> Envelope:
+    return Envelope(f"{request.type}_reply", dict(body), id=request.id)
+
+
+def error_reply(
+    request_id: str, code: ErrorCode | str, message: str, details: Mapping[str, Any] | None = None
+) -> Envelope:
+    body: dict[str, Any] = {"code": str(code), "message": message}
+    if details:
+        body["details"] = dict(details)
+    return Envelope("error", body, id=request_id)
+
+
+def decode_envelope(data: bytes, max_bytes: int = MAX_MESSAGE_BYTES) -> Envelope:
+    """Decode and check the envelope (not the body schema). Raises ProtocolError."""
+    obj = codec.decode(data, max_bytes)
+    if not isinstance(obj, dict):
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, "a message must be a map (the envelope)")
+    v, mtype, mid = obj.get("v"), obj.get("type"), obj.get("id")
+    if not isinstance(mid, str) or not mid:
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, "envelope field 'id' must be a non-empty string")
+    if not isinstance(v, int) or isinstance(v, bool):
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, "envelope field 'v' must be an integer")
+    if not isinstance(mtype, str):
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, "envelope field 'type' must be a string")
+    ts = obj.get("ts", 0.0)
+    if not isinstance(ts, int | float) or isinstance(ts, bool):
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, "envelope field 'ts' must be a number")
+    body = obj.get("body", {})
+    if not isinstance(body, dict):
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, "envelope field 'body' must be a map")
+    return Envelope(mtype, body, id=mid, v=v, ts=float(ts))
+
+
+def check_request(env: Envelope) -> None:
+    """Check version, type and body schema of a request. Raises ProtocolError naming the problem."""
+    if env.v not in SUPPORTED_VERSIONS:
+        raise ProtocolError(
+            ErrorCode.UNSUPPORTED_VERSION,
+            f"protocol version {env.v} is not supported (this daemon speaks "
+            f"{sorted(SUPPORTED_VERSIONS)})",
+        )
+    schema = REQUESTS.get(env.type)
+    if schema is None:
+        raise ProtocolError(ErrorCode.UNKNOWN_TYPE, f"unknown message type {env.type!r}")
+    for name, spec in schema.items():
+        if name not in env.body:
+            if spec.required:
+                raise ProtocolError(
+                    ErrorCode.BAD_MESSAGE, f"{env.type}: missing required field {name!r}"
+                )
+            continue
+        value = env.body[name]
+        if isinstance(value, bool) or not isinstance(value, spec.types):
+            wanted = "/".join(t.__name__ for t in spec.types)
+            raise ProtocolError(
+                ErrorCode.BAD_MESSAGE,
+                f"{env.type}: field {name!r} must be {wanted}, got {type(value).__name__}",
+            )
+    if "run_id" in env.body:
+        check_run_id(env.body["run_id"])
+
+
+def check_run_id(run_id: object) -> str:
+    """Return run_id if it matches [A-Za-z0-9_.-]{1,96} and is not "." or ".."."""
+    if not isinstance(run_id, str) or not RUN_ID_RE.fullmatch(run_id) or run_id in {".", ".."}:
+        shown = run_id if not isinstance(run_id, str) else run_id[:120]
+        raise ProtocolError(
+            ErrorCode.BAD_RUN_ID,
+            f"run_id {shown!r} must match [A-Za-z0-9_.-]{{1,{MAX_RUN_ID_LEN}}}",
+        )
+    return run_id
+
+
+def activations_hash(activations: np.ndarray) -> str:
+    """sha256 over the shape and float64 little-endian bytes of a sequence (idempotence key)."""
+    arr = np.ascontiguousarray(activations, dtype="<f8")
+    digest = hashlib.sha256(repr(arr.shape).encode())
+    digest.update(arr.tobytes())
+    return digest.hexdigest()

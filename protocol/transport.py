@@ -1,0 +1,273 @@
+"""ZeroMQ sockets for both sides: a ROUTER server, a telemetry PUB and a DEALER client.
+
+Measured facts behind these choices are in DESIGN §2: ROUTER/DEALER never hang
+when a peer dies; ZMTP heartbeats detect a frozen peer's connection; an
+application deadline on every reply detects a peer that is alive but silent; a
+monitor socket turns CURVE refusals into errors instead of silent retries.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import zmq
+from zmq.auth.thread import ThreadAuthenticator
+from zmq.utils.monitor import recv_monitor_message
+
+from protocol.errors import ProtocolError, RemoteError, TransportError
+from protocol.keys import (
+    ALLOW_DIR,
+    DAEMON_KEY,
+    HOST_KEY,
+    check_allow_dir,
+    load_keypair,
+    load_public,
+)
+from protocol.limits import MAX_SOCKET_BYTES
+from protocol.messages import Envelope, decode_envelope
+
+HEARTBEAT_IVL_MS = 500
+HEARTBEAT_TIMEOUT_MS = 1500
+DEFAULT_TIMEOUT_S = 10.0
+
+
+def _common_options(sock: zmq.Socket) -> None:
+    sock.setsockopt(zmq.LINGER, 0)
+    sock.setsockopt(zmq.MAXMSGSIZE, MAX_SOCKET_BYTES)
+    sock.setsockopt(zmq.HEARTBEAT_IVL, HEARTBEAT_IVL_MS)
+    sock.setsockopt(zmq.HEARTBEAT_TIMEOUT, HEARTBEAT_TIMEOUT_MS)
+    sock.setsockopt(zmq.HEARTBEAT_TTL, HEARTBEAT_TIMEOUT_MS)
+
+
+def is_loopback(endpoint: str) -> bool:
+    """True for tcp://127.x.x.x, tcp://localhost, tcp://[::1], ipc:// and inproc://."""
+    if not endpoint.startswith("tcp://"):
+        return True
+    host = endpoint[len("tcp://"):].rsplit(":", 1)[0].strip("[]")
+    return host.startswith("127.") or host in {"localhost", "::1"}
+
+
+class ServerSockets:
+    """The daemon's command ROUTER and telemetry PUB, CURVE servers with one allow-list.
+
+    `keys_dir` None means insecure (plain TCP); the caller decides whether that is allowed.
+    """
+
+    def __init__(self, bind: str, telemetry_bind: str, keys_dir: Path | None) -> None:
+        self.ctx = zmq.Context()
+        self.auth: ThreadAuthenticator | None = None
+        try:
+            secret: bytes | None = None
+            public: bytes | None = None
+            if keys_dir is not None:
+                pair = load_keypair(keys_dir, DAEMON_KEY)
+                public, secret = pair.public, pair.secret
+                allow = keys_dir / ALLOW_DIR
+                check_allow_dir(allow)
+                self.auth = ThreadAuthenticator(self.ctx)
+                self.auth.start()
+                self.auth.configure_curve(domain="*", location=str(allow))
+            self.public_key = public
+            self.router = self.ctx.socket(zmq.ROUTER)
+            self.pub = self.ctx.socket(zmq.PUB)
+            for sock in (self.router, self.pub):
+                _common_options(sock)
+                if secret is not None:
+                    sock.curve_server = True
+                    sock.curve_secretkey = secret
+                    sock.curve_publickey = public
+            self.router.setsockopt(zmq.ROUTER_MANDATORY, 1)
+            self.router.setsockopt(zmq.ROUTER_HANDOVER, 1)
+            self.pub.setsockopt(zmq.SNDHWM, 1000)
+            self.router.bind(bind)
+            self.pub.bind(telemetry_bind)
+            self.endpoint = self.router.getsockopt_string(zmq.LAST_ENDPOINT)
+            self.telemetry_endpoint = self.pub.getsockopt_string(zmq.LAST_ENDPOINT)
+        except BaseException:
+            self.close()
+            raise
+
+    def send(self, peer: bytes, env: Envelope) -> bool:
+        """Send a reply to `peer`; False when the peer is gone (its result stays fetchable)."""
+        try:
+            self.router.send_multipart([peer, env.encode()], flags=zmq.NOBLOCK)
+            return True
+        except zmq.ZMQError as exc:
+            if exc.errno in (zmq.EHOSTUNREACH, zmq.EAGAIN):
+                return False
+            raise
+
+    def close(self) -> None:
+        for name in ("router", "pub"):
+            sock = getattr(self, name, None)
+            if sock is not None:
+                sock.close(0)
+        if self.auth is not None:
+            self.auth.stop()
+            self.auth = None
+        self.ctx.term()
+
+
+@dataclass(frozen=True)
+class ClientKeys:
+    """What a host needs for CURVE: its own keypair and the daemon's public key."""
+
+    public: bytes
+    secret: bytes
+    server_public: bytes
+
+    @classmethod
+    def load(cls, host_dir: Path, daemon_public: Path) -> ClientKeys:
+        pair = load_keypair(host_dir, HOST_KEY)
+        assert pair.secret is not None
+        return cls(pair.public, pair.secret, load_public(daemon_public))
+
+
+_FAIL_EVENTS = {
+    zmq.EVENT_HANDSHAKE_FAILED_AUTH: "the daemon refused this host's key (not in its allow-list)",
+    zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL: "CURVE handshake failed (wrong daemon public key?)",
+    zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL: "CURVE handshake failed (wrong daemon public key?)",
+}
+
+
+class Client:
+    """A DEALER with a stable routing id, CURVE, heartbeats and a deadline on every reply.
+
+    `request` raises `RemoteError` for an error reply and `TransportError` when the
+    daemon cannot be reached, refuses the key, stops answering heartbeats or misses
+    the deadline. After a TransportError the socket is rebuilt (same routing id), so
+    the next request starts clean.
+    """
+
+    def __init__(
+        self,
+        endpoint: str,
+        keys: ClientKeys | None,
+        *,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        routing_id: bytes | None = None,
+    ) -> None:
+        self.endpoint = endpoint
+        self.keys = keys
+        self.timeout_s = timeout_s
+        self.routing_id = routing_id or b"host-" + os.urandom(6).hex().encode()
+        self.ctx = zmq.Context()
+        self._sock: zmq.Socket | None = None
+        self._monitor: zmq.Socket | None = None
+        self._connected_once = False
+        self._open()
+
+    def _open(self) -> None:
+        sock = self.ctx.socket(zmq.DEALER)
+        _common_options(sock)
+        sock.setsockopt(zmq.ROUTING_ID, self.routing_id)
+        sock.setsockopt(zmq.IMMEDIATE, 1)
+        sock.setsockopt(zmq.RECONNECT_IVL, 100)
+        sock.setsockopt(zmq.RECONNECT_IVL_MAX, 1000)
+        if self.keys is not None:
+            sock.curve_publickey = self.keys.public
+            sock.curve_secretkey = self.keys.secret
+            sock.curve_serverkey = self.keys.server_public
+        self._monitor = sock.get_monitor_socket()
+        sock.connect(self.endpoint)
+        self._sock = sock
+        self._connected_once = False
+
+    def _reset(self) -> None:
+        if self._sock is not None:
+            self._sock.disable_monitor()
+            self._sock.close(0)
+        if self._monitor is not None:
+            self._monitor.close(0)
+        self._open()
+
+    def _check_monitor(self) -> None:
+        """Consume monitor events; raise TransportError on a refusal or a lost connection."""
+        assert self._monitor is not None
+        while self._monitor.poll(0):
+            event = recv_monitor_message(self._monitor)
+            kind = event["event"]
+            if kind in _FAIL_EVENTS:
+                raise TransportError(f"{self.endpoint}: {_FAIL_EVENTS[kind]}")
+            if kind == zmq.EVENT_HANDSHAKE_SUCCEEDED:
+                self._connected_once = True
+            elif kind == zmq.EVENT_DISCONNECTED and self._connected_once:
+                raise TransportError(
+                    f"{self.endpoint}: connection lost (daemon stopped, frozen — missed "
+                    "heartbeats — or dropped an oversized message)"
+                )
+
+    def request(
+        self, mtype: str, body: Mapping[str, Any] | None = None, *, timeout_s: float | None = None
+    ) -> Envelope:
+        """Send one request and wait for its reply (matched by id)."""
+        env = Envelope(mtype, dict(body or {}))
+        deadline = time.monotonic() + (self.timeout_s if timeout_s is None else timeout_s)
+        try:
+            self._send(env.encode(), deadline)
+            reply = self._wait(env.id, deadline)
+        except TransportError:
+            self._reset()
+            raise
+        if reply.type == "error":
+            raise RemoteError(
+                str(reply.body.get("code")), str(reply.body.get("message")), reply.body.get("details")
+            )
+        return reply
+
+    def _send(self, data: bytes, deadline: float) -> None:
+        assert self._sock is not None
+        while True:
+            self._check_monitor()
+            try:
+                self._sock.send(data, flags=zmq.NOBLOCK)
+                return
+            except zmq.Again:
+                if time.monotonic() > deadline:
+                    raise TransportError(
+                        f"{self.endpoint}: cannot reach the daemon (no connection within the "
+                        "deadline: is it running, and is the address right?)"
+                    ) from None
+                time.sleep(0.01)
+
+    def _wait(self, request_id: str, deadline: float) -> Envelope:
+        assert self._sock is not None and self._monitor is not None
+        poller = zmq.Poller()
+        poller.register(self._sock, zmq.POLLIN)
+        poller.register(self._monitor, zmq.POLLIN)
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TransportError(f"{self.endpoint}: no reply within the deadline")
+            ready = dict(poller.poll(min(remaining, 0.2) * 1000))
+            if self._monitor in ready:
+                self._check_monitor()
+            if self._sock in ready:
+                try:
+                    reply = decode_envelope(self._sock.recv())
+                except ProtocolError as exc:
+                    raise TransportError(f"{self.endpoint}: undecodable reply: {exc}") from None
+                if reply.id == request_id:
+                    return reply
+                # A late reply to an earlier, timed-out request: drop it.
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.disable_monitor()
+            self._sock.close(0)
+            self._sock = None
+        if self._monitor is not None:
+            self._monitor.close(0)
+            self._monitor = None
+        self.ctx.term()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

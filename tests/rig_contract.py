@@ -1,0 +1,104 @@
+"""One contract suite for every rig (fake, hardware over device fakes, sim, replay).
+
+Subclass `RigContract` in a test module and provide a `rig` fixture that yields a
+fresh rig (and closes it afterwards).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from pi_controller.errors import RunRefused
+from pi_controller.rig import Rig, RigCapabilities, Sample
+
+RATE_HZ = 78.0
+
+
+def babble(n: int, seed: int = 0) -> np.ndarray:
+    """A short clamped babble (activations in [0.15, 1])."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(0.15, 1.0, size=(n, 3))
+
+
+def run_ticks(rig: Rig, activations: np.ndarray, run_id: str = "contract-1") -> list[Sample]:
+    rig.begin_run(run_id, activations, {}, RATE_HZ)
+    samples = []
+    for row in activations:
+        samples.append(rig.read())
+        rig.drive(row)
+    rig.idle(0.15)
+    rig.end_run()
+    return samples
+
+
+class RigContract:
+    """The behaviour every rig promises the daemon."""
+
+    def test_capabilities_describe_the_rig(self, rig: Rig) -> None:
+        caps = rig.capabilities()
+        assert isinstance(caps, RigCapabilities)
+        assert caps.name and isinstance(caps.name, str)
+        json.dumps(caps.config, sort_keys=True)  # hashable into hello: plain data only
+        assert 0 < caps.min_rate_hz <= RATE_HZ <= caps.max_rate_hz
+        for spec in caps.features.values():
+            assert spec.kind in {"str", "float", "int", "bool", "map"}
+
+    def test_a_run_yields_samples_in_units(self, rig: Rig) -> None:
+        samples = run_ticks(rig, babble(40))
+        assert len(samples) == 40
+        for s in samples:
+            assert -180.0 <= s.hip_deg <= 180.0
+            assert -180.0 <= s.knee_deg <= 180.0
+            assert math.isfinite(s.treadmill_mm)
+            assert len(s.power_w) == 3 and len(s.energy_j) == 3
+            assert all(p >= 0 and math.isfinite(p) for p in s.power_w)
+            assert all(e >= 0 and math.isfinite(e) for e in s.energy_j)
+            assert isinstance(s.flags, int)
+        # the belt position is counted from the start of the run
+        assert abs(samples[0].treadmill_mm) < 5.0
+
+    def test_drive_returns_the_duties_written(self, rig: Rig) -> None:
+        acts = babble(5, seed=1)
+        rig.begin_run("contract-duty", acts, {}, RATE_HZ)
+        for row in acts:
+            rig.read()
+            duty = np.asarray(rig.drive(row))
+            assert duty.shape == (3,)
+            assert np.all((duty >= 0.0) & (duty <= 1.0))
+        rig.idle(0.15)
+        rig.end_run()
+
+    def test_outputs_respond_to_activation(self, rig: Rig) -> None:
+        low = run_ticks(rig, np.full((60, 3), 0.15), "contract-low")
+        high = np.tile([0.15, 1.0, 0.15], (60, 1))
+        moved = run_ticks(rig, high, "contract-high")
+        assert abs(moved[-1].hip_deg - low[-1].hip_deg) > 1.0
+
+    def test_runs_follow_each_other(self, rig: Rig) -> None:
+        first = run_ticks(rig, babble(10), "contract-a")
+        second = run_ticks(rig, babble(10), "contract-b")
+        assert len(first) == len(second) == 10
+
+    def test_idle_and_off_outside_a_run(self, rig: Rig) -> None:
+        rig.idle(0.15)
+        rig.off()
+
+    def test_refuses_a_rate_it_cannot_honour(self, rig: Rig) -> None:
+        caps = rig.capabilities()
+        with pytest.raises(RunRefused) as info:
+            rig.begin_run("contract-rate", babble(5), {}, caps.max_rate_hz * 10)
+        assert info.value.field == "rate_hz"
+
+    def test_refuses_an_unknown_option(self, rig: Rig) -> None:
+        with pytest.raises(RunRefused) as info:
+            rig.begin_run("contract-opt", babble(5), {"no_such_feature": 1}, RATE_HZ)
+        assert info.value.field == "no_such_feature"
+
+    def test_close_twice_and_context_manager(self, rig: Rig) -> None:
+        with rig as entered:
+            assert entered is rig
+        rig.close()
