@@ -29,7 +29,7 @@ from protocol.keys import (
     load_public,
 )
 from protocol.limits import MAX_SOCKET_BYTES
-from protocol.messages import Envelope, decode_envelope
+from protocol.messages import UNKNOWN_REQUEST_ID, Envelope, decode_envelope
 
 HEARTBEAT_IVL_MS = 500
 HEARTBEAT_TIMEOUT_MS = 1500
@@ -129,10 +129,23 @@ class ClientKeys:
 
 
 _FAIL_EVENTS = {
-    zmq.EVENT_HANDSHAKE_FAILED_AUTH: "the daemon refused this host's key (not in its allow-list)",
-    zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL: "CURVE handshake failed (wrong daemon public key?)",
-    zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL: "CURVE handshake failed (wrong daemon public key?)",
+    zmq.EVENT_HANDSHAKE_FAILED_AUTH,
+    zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL,
+    zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL,
 }
+
+
+def _handshake_failure(kind: int, value: int, curve: bool) -> str:
+    """What a failed-handshake monitor event means, for this client's mechanism."""
+    if kind == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
+        return "the daemon refused this host's key (not in its allow-list)"
+    if kind == zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL and value == zmq.PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH:
+        if curve:
+            return "the daemon does not use CURVE (it serves plain TCP; connect without keys)"
+        return "the daemon requires CURVE (connect with this host's keys and the daemon's public key)"
+    if curve:
+        return "CURVE handshake failed (wrong daemon public key?)"
+    return "handshake failed (not a ZeroMQ peer, or it closed the connection mid-handshake)"
 
 
 class Client:
@@ -193,7 +206,8 @@ class Client:
             event = recv_monitor_message(self._monitor)
             kind = event["event"]
             if kind in _FAIL_EVENTS:
-                raise TransportError(f"{self.endpoint}: {_FAIL_EVENTS[kind]}")
+                why = _handshake_failure(kind, event["value"], self.keys is not None)
+                raise TransportError(f"{self.endpoint}: {why}")
             if kind == zmq.EVENT_HANDSHAKE_SUCCEEDED:
                 self._connected_once = True
             elif kind == zmq.EVENT_DISCONNECTED and self._connected_once:
@@ -254,9 +268,14 @@ class Client:
                     raise TransportError(f"{self.endpoint}: undecodable reply: {exc}") from None
                 if reply.id == request_id:
                     return reply
+                if reply.type == "error" and reply.id == UNKNOWN_REQUEST_ID:
+                    # The daemon could not read our envelope's id (too_large, or bytes it
+                    # could not decode). We have one request outstanding: this answers it.
+                    return reply
                 # A late reply to an earlier, timed-out request: drop it.
 
     def close(self) -> None:
+        """Close the sockets and the context. Idempotent."""
         if self._sock is not None:
             self._sock.disable_monitor()
             self._sock.close(0)
@@ -264,7 +283,8 @@ class Client:
         if self._monitor is not None:
             self._monitor.close(0)
             self._monitor = None
-        self.ctx.term()
+        if not self.ctx.closed:
+            self.ctx.term()
 
     def __enter__(self) -> Client:
         return self
