@@ -49,7 +49,7 @@ class RunPlan:
     clamped: np.ndarray  #: (N,) bool, True where a value was clamped
     rate_hz: float
     idle_tension: float  #: activation held outside the sequence
-    settle_ticks: int = 0  #: ticks at idle tension before the sequence (not logged)
+    settle_ticks: int = 0  #: ticks held at idle tension before the sequence (not read, not logged)
     late_tolerance_ms: float = 2.0  #: a tick starting later than this is flagged late
 
 
@@ -85,11 +85,12 @@ def run_loop(
     state, fault_code, message = "complete", None, None
     t0 = clock.now_ns()
     try:
-        for k in range(plan.settle_ticks):
-            clock.sleep_until(t0 + round(k * period_ns))
-            rig.read()
-            rig.drive(np.full(3, plan.idle_tension))
-        t0 += round(plan.settle_ticks * period_ns)
+        if plan.settle_ticks:
+            # Hold idle tension without reading: the rig's tick count (fault and
+            # perturbation ticks) starts at the first sequence tick.
+            rig.idle(plan.idle_tension)
+            t0 += round(plan.settle_ticks * period_ns)
+            clock.sleep_until(t0)
         for k in range(n):
             if stop.is_set():
                 state, message = "aborted", "aborted on request"

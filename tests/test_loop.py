@@ -89,7 +89,8 @@ def test_settle_phase_runs_before_the_sequence_unlogged() -> None:
     clock = VirtualClock()
     rig = SlowRig(clock, {})
     result, rows, _ = execute(rig, clock, plan_for(np.full((10, 3), 0.5), settle_ticks=39))
-    assert rig.reads == 49
+    assert rig.reads == 10
+    assert rig.log[0] == "idle 0.15"  # held at idle tension first
     assert result.rows == 10
     assert rows["t_start_s"][0] == 0.0  # times count from the first sequence tick
     assert result.started_ns == round(39 * PERIOD_NS)
