@@ -1,0 +1,171 @@
+"""A typed client of the rig daemon (docs/protocol.md), for the learner and the CLI.
+
+Every request is idempotent on the daemon's side (a start_run is keyed by its
+run_id), so a request that fails on the transport is retried as it is: a retry
+never runs anything twice. Results are fetched by run_id, never pushed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from host_learner.errors import LearnerError
+from protocol.columns import COLUMN_NAMES
+from protocol.errors import RemoteError, TransportError
+from protocol.keys import DAEMON_KEY, KeyFileError
+from protocol.limits import DEFAULT_FETCH_ROWS
+from protocol.transport import Client, ClientKeys
+
+Progress = Callable[[int, int], None]  #: (rows done, rows planned)
+
+
+class RigUnavailable(LearnerError, ConnectionError):
+    """The daemon cannot be reached or refused us; the message names the address and cause."""
+
+
+class RunFailed(LearnerError, RuntimeError):
+    """The daemon refused a run (error reply): `code` is the protocol's error code."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(f"{code}: {message}")
+        self.code = code
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """A finished run: its log (per-column arrays, protocol/columns.py) and summary."""
+
+    run_id: str
+    state: str
+    columns: dict[str, np.ndarray]
+    summary: dict[str, Any]
+
+    @property
+    def reward_mm(self) -> float:
+        return float(self.summary["reward_mm"])
+
+    @property
+    def mean_power_w(self) -> float:
+        return float(self.summary["mean_power_w"])
+
+
+def load_client_keys(keys_dir: Path, daemon_key: Path | None) -> ClientKeys:
+    """The host keypair from `keys_dir` and the daemon's public key (default keys_dir/daemon.key)."""
+    try:
+        return ClientKeys.load(keys_dir, daemon_key or keys_dir / f"{DAEMON_KEY}.key")
+    except KeyFileError as exc:
+        raise RigUnavailable(f"{exc} (create keys with `g2p keys init`)") from None
+
+
+class RigClient:
+    """hello, runs, status, fetch, abort and e-stop with retries and clear errors."""
+
+    def __init__(self, endpoint: str, keys: ClientKeys | None, *, timeout_s: float = 10.0,
+                 retries: int = 3, busy_wait_s: float = 120.0) -> None:
+        self.endpoint = endpoint
+        self.retries = retries
+        self.busy_wait_s = busy_wait_s
+        self._client = Client(endpoint, keys, timeout_s=timeout_s)
+
+    def close(self) -> None:
+        self._client.close()
+
+    def __enter__(self) -> RigClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def request(self, mtype: str, body: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """One request with transport retries; an error reply raises RunFailed."""
+        last: TransportError | None = None
+        for attempt in range(self.retries + 1):
+            try:
+                return self._client.request(mtype, body).body
+            except TransportError as exc:
+                last = exc
+                if "refused this host's key" in str(exc) or "handshake failed" in str(exc):
+                    break  # a key problem does not heal by retrying
+                time.sleep(min(2.0, 0.2 * 2**attempt))
+            except RemoteError as exc:
+                raise RunFailed(exc.code, exc.message) from None
+        raise RigUnavailable(str(last)) from None
+
+    def hello(self) -> dict[str, Any]:
+        return self.request("hello")
+
+    def status(self, run_id: str | None = None) -> dict[str, Any]:
+        return self.request("status", {"run_id": run_id} if run_id else {})
+
+    def list_runs(self) -> list[dict[str, Any]]:
+        return list(self.request("list_runs")["runs"])
+
+    def abort(self, run_id: str) -> dict[str, Any]:
+        return self.request("abort", {"run_id": run_id})
+
+    def estop(self, reason: str = "host e-stop") -> dict[str, Any]:
+        return self.request("estop", {"reason": reason})
+
+    def clear_estop(self) -> dict[str, Any]:
+        return self.request("clear_estop")
+
+    def start_run(self, run_id: str, activations: np.ndarray,
+                  options: Mapping[str, Any] | None = None,
+                  rate_hz: float | None = None) -> dict[str, Any]:
+        """Start (or re-attach to) a run. While another run keeps the daemon busy, wait."""
+        body: dict[str, Any] = {"run_id": run_id,
+                                "activations": np.ascontiguousarray(activations, dtype="<f8")}
+        if options:
+            body["options"] = dict(options)
+        if rate_hz is not None:
+            body["rate_hz"] = float(rate_hz)
+        deadline = time.monotonic() + self.busy_wait_s
+        while True:
+            try:
+                return self.request("start_run", body)
+            except RunFailed as exc:
+                if exc.code != "busy" or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+
+    def wait(self, run_id: str, *, progress: Progress | None = None,
+             timeout_s: float = 3600.0, poll_s: float = 0.05) -> dict[str, Any]:
+        """Poll until the run has finished; returns its final state."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            state = self.status(run_id)
+            if progress is not None:
+                progress(int(state["rows"]), int(state["n_ticks"]))
+            if state["state"] != "running":
+                return state
+            if time.monotonic() > deadline:
+                raise RigUnavailable(f"{self.endpoint}: run {run_id} still running after {timeout_s} s")
+            time.sleep(poll_s)
+
+    def fetch(self, run_id: str, *, chunk_rows: int = DEFAULT_FETCH_ROWS) -> RunResult:
+        """The whole log of a finished run, in chunks."""
+        parts: list[dict[str, np.ndarray]] = []
+        offset = 0
+        while True:
+            body = self.request("fetch", {"run_id": run_id, "offset": offset, "max_rows": chunk_rows})
+            parts.append(body["columns"])
+            offset += int(body["rows"])
+            if body["done"]:
+                break
+            if body["rows"] == 0:
+                raise RunFailed("incomplete", f"run {run_id} is not finished (state {body['state']})")
+        columns = {name: np.concatenate([p[name] for p in parts]) for name in COLUMN_NAMES}
+        return RunResult(run_id, str(body["state"]), columns, dict(body["summary"]))
+
+    def run(self, run_id: str, activations: np.ndarray, *,
+            options: Mapping[str, Any] | None = None, progress: Progress | None = None) -> RunResult:
+        """start_run + wait + fetch: safe to call again with the same run_id after any failure."""
+        self.start_run(run_id, activations, options)
+        self.wait(run_id, progress=progress)
+        return self.fetch(run_id)

@@ -1,0 +1,56 @@
+"""`g2p demo`: a full G2P treadmill session against a simulated daemon started here.
+
+The daemon (`g2p-pi serve --rig sim --clock virtual`) gets fresh CURVE keys in a
+temporary folder, binds a free loopback port and is stopped on every exit path
+(success, error, Ctrl-C, SIGTERM). The session is kept under sessions/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import tempfile
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from host_learner.client import RigClient
+from host_learner.commands.treadmill import add_session_args, run_session
+from host_learner.local_daemon import KeySet, LocalDaemon
+from host_learner.progress import Reporter
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser("demo", help="simulated daemon + a full treadmill session",
+                                   description=__doc__,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_session_args(parser)
+    parser.add_argument("--rig", default="sim", help="rig of the local daemon (default sim)")
+    parser.set_defaults(func=run, babble_only=False, seed=None)
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise SystemExit(128 + signum)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.seed is None:
+        args.seed = 1  # the demo is reproducible by default
+    if args.session is None:
+        args.session = Path("sessions") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
+    reporter = Reporter(quiet=args.quiet)
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    t0 = time.monotonic()
+    try:
+        with tempfile.TemporaryDirectory(prefix="g2p-demo-") as tmp:
+            keys = KeySet.create(Path(tmp))
+            reporter.line(f"starting a simulated daemon (rig {args.rig}, virtual clock)")
+            with LocalDaemon.start(Path(tmp), keys, rig=args.rig, clock="virtual") as daemon:
+                reporter.line(f"daemon at {daemon.endpoint} (CURVE on)")
+                with RigClient(daemon.endpoint, keys.client_keys()) as client:
+                    session = run_session(client, args, reporter)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    print(f"session: {session.root.resolve()}  ({time.monotonic() - t0:.0f} s)")
+    return 0

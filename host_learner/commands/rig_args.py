@@ -1,0 +1,35 @@
+"""Options every command that talks to a daemon shares, and the connection they make."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+from typing import Any
+
+from host_learner.client import RigClient, load_client_keys
+
+DEFAULT_KEYS = Path(os.environ.get("G2P_KEYS", Path.home() / ".config" / "g2p" / "keys"))
+
+
+def add_rig_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--pi", required=True, metavar="tcp://HOST:PORT",
+                        help="the daemon's command endpoint")
+    add_key_args(parser)
+    parser.add_argument("--timeout", type=float, default=10.0,
+                        help="seconds to wait for each reply (default %(default)s)")
+
+
+def add_key_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--keys", type=Path, default=DEFAULT_KEYS,
+                        help="host key directory (default %(default)s; env G2P_KEYS)")
+    parser.add_argument("--pi-key", type=Path,
+                        help="the daemon's public key file (default KEYS/daemon.key)")
+    parser.add_argument("--insecure", action="store_true",
+                        help="connect without CURVE (only to a daemon started with no keys)")
+
+
+def connect(args: Any) -> RigClient:
+    """A client for `--pi` with CURVE keys unless `--insecure`."""
+    keys = None if args.insecure else load_client_keys(args.keys, args.pi_key)
+    return RigClient(args.pi, keys, timeout_s=args.timeout)

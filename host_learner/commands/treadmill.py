@@ -1,0 +1,128 @@
+"""`g2p babble` and `g2p treadmill`: the G2P treadmill experiment against a daemon.
+
+    g2p babble    --pi EP --session DIR            5 minutes of babbling + the babble-only map
+    g2p treadmill --pi EP --session DIR            babble, then the reward-driven search
+    g2p treadmill --pi EP --session DIR --resume   continue a crashed session
+    g2p treadmill --pi EP --session NEW --babble-session OLD   reuse OLD's babble and map
+"""
+
+from __future__ import annotations
+
+import argparse
+import secrets
+import shutil
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from host_learner.client import RigClient
+from host_learner.commands.rig_args import add_rig_args, connect
+from host_learner.errors import LearnerError
+from host_learner.progress import Reporter
+from host_learner.search import SearchConfig
+from host_learner.session import Session, SessionError
+from host_learner.treadmill import (
+    ATTEMPT_HEADER,
+    TreadmillConfig,
+    TreadmillExperiment,
+    check_resumable,
+)
+from protocol.errors import ProtocolError
+from protocol.messages import check_run_id
+
+
+def register(subparsers: Any) -> None:
+    for name, helptext in (("babble", "babble and train the babble-only map"),
+                           ("treadmill", "babble, then search for treadmill propulsion")):
+        parser = subparsers.add_parser(name, help=helptext, description=__doc__,
+                                       formatter_class=argparse.RawDescriptionHelpFormatter)
+        add_rig_args(parser)
+        add_session_args(parser)
+        parser.set_defaults(func=run, babble_only=(name == "babble"))
+
+
+def add_session_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--session", type=Path,
+                        help="session directory (default sessions/<command>-<time>)")
+    parser.add_argument("--seed", type=int, help="session seed (default: random, recorded)")
+    parser.add_argument("--resume", action="store_true", help="continue an existing session")
+    parser.add_argument("--force", action="store_true",
+                        help="resume even if the daemon's rig config has changed")
+    parser.add_argument("--babble-session", type=Path,
+                        help="reuse the babbling run and map of this session")
+    parser.add_argument("--babble-s", type=float, default=300.0, help="babbling duration, s")
+    parser.add_argument("--max-explore", type=int, default=SearchConfig.max_explore,
+                        help="exploration attempts before giving up (default %(default)s)")
+    parser.add_argument("--exploit", type=int, default=SearchConfig.exploit_attempts,
+                        help="exploitation attempts (default %(default)s)")
+    parser.add_argument("--threshold", type=float, default=SearchConfig.threshold_mm,
+                        help="reward that ends exploration, mm (default %(default)s)")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def run(args: argparse.Namespace) -> int:
+    with connect(args) as client:
+        session = run_session(client, args, Reporter(quiet=args.quiet))
+    print(f"session: {session.root}")
+    return 0
+
+
+def config_from_args(args: argparse.Namespace) -> TreadmillConfig:
+    search = replace(SearchConfig(), max_explore=args.max_explore,
+                     exploit_attempts=args.exploit, threshold_mm=args.threshold)
+    return TreadmillConfig(babble_s=args.babble_s, search=search)
+
+
+def open_session(client: RigClient, args: argparse.Namespace) -> tuple[Session, TreadmillConfig]:
+    """Create or resume the session directory named by the arguments."""
+    hello = client.hello()
+    kind = "babble" if args.babble_only else "treadmill"
+    root = args.session or Path("sessions") / f"{kind}-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        check_run_id(root.name)
+    except ProtocolError:
+        raise LearnerError(f"--session: the folder name {root.name!r} prefixes run_ids and must "
+                           "match [A-Za-z0-9_.-]{1,80}") from None
+    if args.resume:
+        session = Session.open(root)
+        check_resumable(session, hello, force=args.force)
+        return session, TreadmillConfig.from_dict(session.meta["config"])
+    config = config_from_args(args)
+    seed = args.seed if args.seed is not None else secrets.randbits(32)
+    source = Session.open(args.babble_session) if args.babble_session else None
+    if source is not None:
+        check_resumable(source, hello, force=args.force)
+    session = Session.create(root, config=config.to_dict(), seed=seed, hello=hello)
+    if source is not None:
+        import_babble(source, session)
+    return session, config
+
+
+def import_babble(source: Session, target: Session) -> None:
+    """Copy a session's babbling run, babble-only map and their events into a new session."""
+    events = {e["kind"]: e for e in source.events()}
+    if "babble_map" not in events:
+        raise SessionError(f"{source.events_path}: the session has no babble-only map yet")
+    run_id = events["babble_run"]["run_id"]
+    for suffix in (".csv", ".json"):
+        shutil.copyfile(source.runs_dir / f"{run_id}{suffix}", target.runs_dir / f"{run_id}{suffix}")
+    shutil.copyfile(source.map_path(0), target.map_path(0))
+    for kind in ("babble_run", "babble_map"):
+        fields = {k: v for k, v in events[kind].items() if k not in ("kind", "ts")}
+        target.append_event(kind, **fields, imported_from=str(source.root))
+
+
+def run_session(client: RigClient, args: argparse.Namespace, reporter: Reporter) -> Session:
+    session, config = open_session(client, args)
+    experiment = TreadmillExperiment(client, session, config, reporter)
+    if args.babble_only:
+        experiment.prepare()
+        return session
+    reporter.line(ATTEMPT_HEADER)
+    state = experiment.run()
+    crossed = f"crossed {config.search.threshold_mm:g} mm at attempt {state.crossed_at}" \
+        if state.crossed_at else "never crossed the threshold"
+    reporter.line(f"{state.phase}: {state.attempts} attempts, {crossed}, best "
+                  f"{state.best_reward_mm:.1f} mm")
+    return session

@@ -1,0 +1,108 @@
+"""The reward-driven search of G2P (DESIGN §7), as a small state machine.
+
+Exploration draws feature vectors uniformly in the bounds until an attempt's
+reward crosses the threshold (or `max_explore` attempts fail the run). Then
+`exploit_attempts` attempts are drawn from N(F_best, σ²I), clipped to the bounds,
+with σ = max(σ_min, (600 − R_best)/9000) — the authors' code; the printed
+formula (b − R)/a is a typo. A better reward always replaces F_best.
+
+Randomness is explicit: `propose(rng)` takes the attempt's own generator, so a
+resumed session that replays the same rewards draws exactly the same features.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+N_FEATURES = 10
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Numbers of the search, defaults from the paper."""
+
+    threshold_mm: float = 64.0  #: reward that ends exploration, mm
+    low: float = 0.1  #: feature lower bound (treadmill task)
+    high: float = 1.0  #: feature upper bound
+    max_explore: int = 50  #: exploration attempts before the run counts as failed
+    exploit_attempts: int = 15  #: attempts after the threshold is crossed
+    sigma_min: float = 0.03  #: floor of the exploitation spread
+    sigma_a: float = 600.0  #: σ = (a − R_best) / b
+    sigma_b: float = 9000.0
+
+
+def sigma(best_reward_mm: float, config: SearchConfig = SearchConfig()) -> float:
+    """Exploitation spread for the best reward so far."""
+    return max(config.sigma_min, (config.sigma_a - best_reward_mm) / config.sigma_b)
+
+
+@dataclass
+class SearchState:
+    """Where the search is: phase, attempts so far, the best feature vector and reward."""
+
+    phase: str = "explore"  #: explore, exploit, done (threshold run finished) or failed
+    attempts: int = 0
+    explore_attempts: int = 0
+    exploit_done: int = 0
+    best_reward_mm: float = float("-inf")
+    best_features: list[float] | None = None
+    crossed_at: int | None = None  #: attempt number (1-based) that crossed the threshold
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SearchState:
+        return cls(**data)
+
+
+@dataclass
+class Search:
+    """propose → (run the attempt) → record, until `finished`."""
+
+    config: SearchConfig = field(default_factory=SearchConfig)
+    state: SearchState = field(default_factory=SearchState)
+
+    @property
+    def finished(self) -> bool:
+        return self.state.phase in ("done", "failed")
+
+    def current_sigma(self) -> float | None:
+        """σ of the next proposal (None while exploring)."""
+        if self.state.phase != "exploit":
+            return None
+        return sigma(self.state.best_reward_mm, self.config)
+
+    def propose(self, rng: np.random.Generator) -> np.ndarray:
+        """The next feature vector (10,), drawn with the attempt's own generator."""
+        cfg, st = self.config, self.state
+        if self.finished:
+            raise RuntimeError("the search has finished")
+        if st.phase == "explore":
+            return rng.uniform(cfg.low, cfg.high, N_FEATURES)
+        assert st.best_features is not None
+        centre = np.asarray(st.best_features)
+        spread = sigma(st.best_reward_mm, cfg)
+        return np.clip(centre + rng.normal(0.0, spread, N_FEATURES), cfg.low, cfg.high)
+
+    def record(self, features: np.ndarray, reward_mm: float) -> None:
+        """Account for one attempt's reward; may switch phase."""
+        cfg, st = self.config, self.state
+        st.attempts += 1
+        if reward_mm > st.best_reward_mm:
+            st.best_reward_mm = float(reward_mm)
+            st.best_features = [float(f) for f in features]
+        if st.phase == "explore":
+            st.explore_attempts += 1
+            if reward_mm >= cfg.threshold_mm:
+                st.phase = "exploit"
+                st.crossed_at = st.attempts
+            elif st.explore_attempts >= cfg.max_explore:
+                st.phase = "failed"
+        elif st.phase == "exploit":
+            st.exploit_done += 1
+            if st.exploit_done >= cfg.exploit_attempts:
+                st.phase = "done"

@@ -1,0 +1,276 @@
+"""The treadmill experiment: babble, train the inverse map, then the reward-driven search.
+
+One session, one seed. Every random draw comes from a generator derived from the
+session seed and the attempt number (numpy SeedSequence spawn keys), so a resumed
+session draws exactly what an uninterrupted one would. Before each decision the
+previous one is in the event log; a completed run is re-fetched from the daemon's
+journal by its run_id, never run twice.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from host_learner.babble import babble_sequence
+from host_learner.client import RigClient, RunResult
+from host_learner.dataset import Accumulator, kinematics_and_activations_from_log
+from host_learner.errors import LearnerError
+from host_learner.inverse_map import InverseMap, MapConfig
+from host_learner.progress import Reporter
+from host_learner.search import Search, SearchConfig, SearchState
+from host_learner.session import Session, SessionError
+from host_learner.trajectory import JointRange, attempt_activations
+
+BABBLE_KEY = 0
+ATTEMPT_KEY = 1
+TRAIN_KEY = 2
+
+
+@dataclass(frozen=True)
+class TreadmillConfig:
+    """The experiment's settings (stored in session.json)."""
+
+    babble_s: float = 300.0  #: babbling duration, s
+    rate_hz: float = 78.0  #: loop rate the activations are computed for, Hz
+    cycles: int = 20  #: cycles per attempt
+    drop_fraction: float = 0.25  #: transient dropped from each attempt before refinement
+    max_fault_retries: int = 2  #: retries of a faulted attempt (same activations, new run_id)
+    scene: str | None = "treadmill"  #: run option `scene`, sent only if the rig offers it
+    search: SearchConfig = field(default_factory=SearchConfig)
+    map: MapConfig = field(default_factory=MapConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TreadmillConfig:
+        data = dict(data)
+        search = SearchConfig(**data.pop("search", {}))
+        map_data = dict(data.pop("map", {}))
+        if isinstance(map_data.get("split"), list):
+            map_data["split"] = tuple(map_data["split"])
+        return cls(**data, search=search, map=MapConfig(**map_data))
+
+
+def attempt_rng(seed: int, attempt: int) -> np.random.Generator:
+    """The generator of attempt `attempt` (1-based) of a session."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(ATTEMPT_KEY, attempt)))
+
+
+def training_seed(seed: int, version: int) -> int:
+    """The split/initialisation seed of map version `version`."""
+    return int(np.random.SeedSequence(seed, spawn_key=(TRAIN_KEY, version)).generate_state(1)[0])
+
+
+def babble_activations(seed: int, config: TreadmillConfig) -> np.ndarray:
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(BABBLE_KEY,)))
+    return babble_sequence(rng, duration_s=config.babble_s, rate_hz=config.rate_hz)
+
+
+@dataclass
+class AttemptRecord:
+    """One attempt as logged (the `attempt` event)."""
+
+    attempt: int
+    run_id: str
+    phase: str
+    features: list[float]
+    reward_mm: float
+    mean_power_w: float
+    best_reward_mm: float
+    sigma: float | None
+    map_version: int
+    refine_epochs: int
+    val_mse: float
+    run_s: float
+    refine_s: float
+    turnaround_s: float
+    faults: int
+
+
+class TreadmillExperiment:
+    """Drives one session against one daemon."""
+
+    def __init__(self, client: RigClient, session: Session, config: TreadmillConfig,
+                 reporter: Reporter | None = None) -> None:
+        self.client = client
+        self.session = session
+        self.config = config
+        self.report = reporter or Reporter(quiet=True)
+        self.search = Search(config.search, SearchState())
+        self.data = Accumulator(config.drop_fraction)
+        self.map: InverseMap | None = None
+        self.joint_range: JointRange | None = None
+        self.attempts: list[AttemptRecord] = []
+        self.options: dict[str, Any] = {}
+        offered = self.session.meta["hello"].get("features", {})
+        if config.scene is not None and "scene" in offered:
+            self.options["scene"] = config.scene
+
+    # -- the whole experiment ----------------------------------------------------------
+
+    def prepare(self) -> None:
+        """Rebuild state from the event log; babble and train the first map if not done yet."""
+        events = self.session.events()
+        self._replay(events)
+        if self.map is None:
+            self._babble_and_train(events)
+
+    def run(self) -> SearchState:
+        """Babble (or reuse), then search until finished. Resumes from the event log."""
+        self.prepare()
+        while not self.search.finished:
+            self._attempt(self.search.state.attempts + 1)
+        if not any(e["kind"] == "finished" for e in self.session.events()):
+            st = self.search.state
+            self.session.append_event("finished", state=st.to_dict(),
+                                      attempts=st.attempts, best_reward_mm=st.best_reward_mm)
+        return self.search.state
+
+    # -- babbling ------------------------------------------------------------------------
+
+    def _babble_and_train(self, events: list[dict[str, Any]]) -> None:
+        seed = self.session.seed
+        run_id = f"{self.session.name}-babble"
+        if not any(e["kind"] == "babble_run" for e in events):
+            acts = babble_activations(seed, self.config)
+            self.report.line(f"babbling: {len(acts)} ticks ({self.config.babble_s:.0f} s at "
+                             f"{self.config.rate_hz:g} Hz) as run {run_id}")
+            t0 = time.monotonic()
+            result = self._run_clean(run_id, acts, "babble")
+            self.session.store_run(result.run_id, result.columns, result.summary)
+            self.session.append_event("babble_run", run_id=result.run_id, rows=len(acts),
+                                      run_s=time.monotonic() - t0)
+        else:
+            run_id = next(e for e in events if e["kind"] == "babble_run")["run_id"]
+        columns, _ = self.session.load_run(run_id)
+        kin, act = kinematics_and_activations_from_log(columns, self.config.rate_hz)
+        self.data.add_babble(kin, act)
+        self.joint_range = JointRange.from_angles(columns["hip_deg"], columns["knee_deg"])
+        self.report.line(f"training the babble-only map on {len(kin)} samples")
+        t0 = time.monotonic()
+        self.map, record = InverseMap.fit(kin, act, config=self.config.map,
+                                          seed=training_seed(seed, 0))
+        self.map.joint_range = self.joint_range
+        self.session.save_map(self.map, 0)
+        self.session.append_event(
+            "babble_map", map_version=0, epochs=record.epochs, stop_reason=record.stop_reason,
+            train_mse=record.train_mse, val_mse=record.val_mse, test_mse=record.test_mse,
+            wall_s=time.monotonic() - t0, joint_range=self.joint_range.to_dict(),
+            data=self.data.record())
+        self.report.line(f"babble map: {record.epochs} epochs, test MSE {record.test_mse:.5f} "
+                         f"({record.stop_reason}, {record.wall_s:.1f} s)")
+
+    # -- one attempt ---------------------------------------------------------------------
+
+    def _attempt(self, k: int) -> None:
+        assert self.map is not None and self.joint_range is not None
+        t0 = time.monotonic()
+        phase = self.search.state.phase
+        sigma = self.search.current_sigma()
+        features = self.search.propose(attempt_rng(self.session.seed, k))
+        acts = attempt_activations(features, self.map, self.joint_range, self.config.rate_hz,
+                                   self.config.cycles)
+        base = f"{self.session.name}-a{k:03d}"
+        t_run = time.monotonic()
+        result, faults = self._run_with_retries(base, acts, k)
+        run_s = time.monotonic() - t_run
+        self.session.store_run(result.run_id, result.columns, result.summary)
+        reward, power = result.reward_mm, result.mean_power_w
+        self.search.record(features, reward)
+        kin, act = kinematics_and_activations_from_log(result.columns, self.config.rate_hz)
+        self.data.add_attempt(kin, act)
+        t_ref = time.monotonic()
+        record = self.map.refine(self.data.kinematics, self.data.activations,
+                                 seed=training_seed(self.session.seed, k))
+        refine_s = time.monotonic() - t_ref
+        self.session.save_map(self.map, k)
+        st = self.search.state
+        attempt = AttemptRecord(
+            attempt=k, run_id=result.run_id, phase=phase, features=[float(f) for f in features],
+            reward_mm=reward, mean_power_w=power, best_reward_mm=st.best_reward_mm, sigma=sigma,
+            map_version=k, refine_epochs=record.epochs, val_mse=record.val_mse, run_s=run_s,
+            refine_s=refine_s, turnaround_s=time.monotonic() - t0 - run_s, faults=faults)
+        self.session.append_event("attempt", **asdict(attempt), search=st.to_dict(),
+                                  data=self.data.record()["n_samples"])
+        self.attempts.append(attempt)
+        self.report.line(format_attempt(attempt))
+
+    def _run_with_retries(self, base: str, acts: np.ndarray, k: int) -> tuple[RunResult, int]:
+        """Run an attempt; a faulted run is retried under base-rN with the same activations."""
+        retries = sum(1 for e in self.session.events()
+                      if e["kind"] == "fault" and e.get("attempt") == k)
+        while True:
+            run_id = base if retries == 0 else f"{base}-r{retries}"
+            result = self.client.run(run_id, acts, options=self.options,
+                                     progress=lambda d, n: self.report.bar(f"attempt {k}", d, n))
+            if result.state == "complete":
+                return result, retries
+            fault = result.summary.get("fault") or {}
+            self.session.append_event("fault", attempt=k, run_id=run_id, state=result.state,
+                                      fault=fault, message=result.summary.get("message"))
+            self.report.line(f"attempt {k}: run {run_id} {result.state} "
+                             f"({fault.get('code', '?')}: {fault.get('message', '')}); retrying")
+            retries += 1
+            if retries > self.config.max_fault_retries:
+                raise LearnerError(f"attempt {k} failed {retries} times; last: {fault}")
+
+    def _run_clean(self, run_id: str, acts: np.ndarray, label: str) -> RunResult:
+        result = self.client.run(run_id, acts, options=self.options,
+                                 progress=lambda d, n: self.report.bar(label, d, n))
+        if result.state != "complete":
+            raise LearnerError(f"run {run_id} ended {result.state}: {result.summary.get('fault')}")
+        return result
+
+    # -- resume --------------------------------------------------------------------------
+
+    def _replay(self, events: list[dict[str, Any]]) -> None:
+        """Rebuild data, map and search state from the event log and stored runs."""
+        babble_map = next((e for e in events if e["kind"] == "babble_map"), None)
+        if babble_map is None:
+            return
+        babble_id = next(e for e in events if e["kind"] == "babble_run")["run_id"]
+        columns, _ = self.session.load_run(babble_id)
+        self.data.add_babble(*kinematics_and_activations_from_log(columns, self.config.rate_hz))
+        self.joint_range = JointRange.from_dict(babble_map["joint_range"])
+        version = 0
+        for event in events:
+            if event["kind"] != "attempt":
+                continue
+            columns, _ = self.session.load_run(event["run_id"])
+            self.data.add_attempt(*kinematics_and_activations_from_log(columns, self.config.rate_hz))
+            self.search.record(np.asarray(event["features"]), float(event["reward_mm"]))
+            fields = {k: event[k] for k in AttemptRecord.__dataclass_fields__}
+            self.attempts.append(AttemptRecord(**fields))
+            version = int(event["map_version"])
+        self.map = self.session.load_map(version)
+        if self.map.joint_range is None:
+            self.map.joint_range = self.joint_range
+        if self.attempts:
+            self.report.line(f"resuming after attempt {self.attempts[-1].attempt} "
+                             f"(best {self.search.state.best_reward_mm:.1f} mm)")
+
+
+def check_resumable(session: Session, hello: dict[str, Any], *, force: bool) -> None:
+    """Refuse to resume against a daemon whose rig config differs (unless forced)."""
+    was = session.meta["hello"].get("rig_config_hash")
+    now = hello.get("rig_config_hash")
+    if was != now and not force:
+        raise SessionError(
+            f"{session.root}: recorded against rig {session.meta['hello'].get('rig')} config "
+            f"{str(was)[:12]}, the daemon now has {hello.get('rig')} config {str(now)[:12]} "
+            "(use --force to resume anyway)")
+
+
+ATTEMPT_HEADER = (f"{'attempt':>7} {'phase':<8} {'reward mm':>10} {'best mm':>9} {'sigma':>6} "
+                  f"{'val MSE':>9} {'seconds':>8}")
+
+
+def format_attempt(a: AttemptRecord) -> str:
+    sigma = f"{a.sigma:.3f}" if a.sigma is not None else "-"
+    return (f"{a.attempt:>7} {a.phase:<8} {a.reward_mm:>10.1f} {a.best_reward_mm:>9.1f} "
+            f"{sigma:>6} {a.val_mse:>9.5f} {a.run_s + a.turnaround_s:>8.2f}")
