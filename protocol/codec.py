@@ -2,12 +2,13 @@
 
 An array travels as msgpack extension type 1 whose payload is the msgpack of
 `[dtype_str, shape_list, raw_bytes]` (little-endian, C order). Only the dtypes in
-ALLOWED_DTYPES are accepted. `decode` raises `ProtocolError(BAD_MESSAGE)` for any
-garbage and never anything else.
+ALLOWED_DTYPES are accepted. `decode` raises `ProtocolError` (BAD_MESSAGE, or TOO_LARGE
+over `max_bytes`) for any garbage and never anything else.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import msgpack
@@ -28,7 +29,8 @@ def _default(obj: Any) -> Any:
         arr = obj
         if arr.dtype.byteorder == ">" or (arr.dtype.byteorder == "=" and np.little_endian is False):
             arr = arr.astype(arr.dtype.newbyteorder("<"))
-        arr = np.ascontiguousarray(arr)
+        if not arr.flags.c_contiguous:
+            arr = arr.copy(order="C")  # not ascontiguousarray: it turns a 0-d array 1-d
         dtype = arr.dtype.str
         if dtype not in ALLOWED_DTYPES:
             raise TypeError(f"arrays of dtype {arr.dtype} cannot be sent")
@@ -57,13 +59,35 @@ def _ext_hook(code: int, data: bytes) -> Any:
     if not isinstance(raw, bytes):
         raise ProtocolError(ErrorCode.BAD_MESSAGE, "array data must be bytes")
     itemsize = np.dtype(dtype).itemsize
-    expected = itemsize * int(np.prod(shape, dtype=np.int64))
+    # Exact integer product: numpy's int64 product wraps (e.g. [2**32, 2**32] -> 0), which
+    # would let a bogus shape pass the size check.
+    expected = itemsize * math.prod(shape)
     if expected != len(raw):
         raise ProtocolError(
             ErrorCode.BAD_MESSAGE,
             f"array declares shape {shape} of {dtype} ({expected} bytes) but carries {len(raw)}",
         )
-    return np.frombuffer(raw, dtype=dtype).reshape(shape).copy()
+    try:
+        return np.frombuffer(raw, dtype=dtype).reshape(shape).copy()
+    except ValueError as exc:  # e.g. [0, 2**62]: zero bytes, but too big a shape for numpy
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, f"array shape {shape!r} is not valid: {exc}") from None
+
+
+_TIMESTAMP_REFUSED = "msgpack extension type -1 (timestamp) is not allowed"
+
+
+def _check_list(items: list[Any]) -> list[Any]:
+    # msgpack decodes extension type -1 (timestamp) itself, without calling ext_hook:
+    # refuse it here so that decode only ever returns plain data and arrays.
+    for item in items:
+        if type(item) is msgpack.Timestamp:
+            raise ProtocolError(ErrorCode.BAD_MESSAGE, _TIMESTAMP_REFUSED)
+    return items
+
+
+def _check_map(obj: dict[Any, Any]) -> dict[Any, Any]:
+    _check_list(list(obj.values()))
+    return obj
 
 
 def encode(obj: Any) -> bytes:
@@ -80,6 +104,8 @@ def decode(data: bytes, max_bytes: int = MAX_MESSAGE_BYTES) -> Any:
     unpacker = msgpack.Unpacker(
         raw=False,
         ext_hook=_ext_hook,
+        list_hook=_check_list,
+        object_hook=_check_map,
         strict_map_key=True,
         max_buffer_size=max_bytes,
         max_str_len=max_bytes,
@@ -96,11 +122,15 @@ def decode(data: bytes, max_bytes: int = MAX_MESSAGE_BYTES) -> Any:
     except msgpack.OutOfData:
         raise ProtocolError(ErrorCode.BAD_MESSAGE, "truncated message") from None
     except Exception as exc:
-        raise ProtocolError(ErrorCode.BAD_MESSAGE, f"undecodable message: {type(exc).__name__} {exc}".rstrip()) from None
-    try:
-        unpacker.unpack()
-    except msgpack.OutOfData:
-        return obj
-    except Exception:
-        pass
-    raise ProtocolError(ErrorCode.BAD_MESSAGE, "trailing bytes after the message")
+        detail = f"{type(exc).__name__} {exc}".rstrip()
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, f"undecodable message: {detail}") from None
+    if type(obj) is msgpack.Timestamp:
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, _TIMESTAMP_REFUSED)
+    # Compare offsets rather than trying a second unpack: trailing bytes that are the start
+    # of an incomplete object would raise OutOfData there and be silently accepted.
+    if unpacker.tell() != len(data):
+        raise ProtocolError(
+            ErrorCode.BAD_MESSAGE,
+            f"{len(data) - unpacker.tell()} trailing bytes after the message",
+        )
+    return obj

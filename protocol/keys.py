@@ -96,6 +96,6 @@ def check_allow_dir(directory: Path) -> list[bytes]:
     if not files:
         raise KeyFileError(
             f"allow-list directory {directory} holds no *.key files: "
-            "add a host with `g2p-pi keys allow HOST.key`"
+            f"add a host with `g2p-pi keys allow --keys {directory.parent} HOST.key`"
         )
     return [load_public(f) for f in files]

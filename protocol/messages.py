@@ -25,7 +25,11 @@ from protocol.limits import MAX_MESSAGE_BYTES, MAX_RUN_ID_LEN
 PROTOCOL_VERSION = 1
 SUPPORTED_VERSIONS = frozenset({1})
 
-RUN_ID_RE = re.compile(r"[A-Za-z0-9_.-]{1,%d}" % MAX_RUN_ID_LEN)
+#: The id of an error reply to a message whose own id could not be read (too large or
+#: undecodable); the daemon's dispatch uses this literal.
+UNKNOWN_REQUEST_ID = "?"
+
+RUN_ID_RE = re.compile(rf"[A-Za-z0-9_.-]{{1,{MAX_RUN_ID_LEN}}}")
 
 
 @dataclass(frozen=True)

@@ -141,11 +141,13 @@ def _handshake_failure(kind: int, value: int, curve: bool) -> str:
         return "the daemon refused this host's key (not in its allow-list)"
     if kind == zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL and value == zmq.PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH:
         if curve:
-            return "the daemon does not use CURVE (it serves plain TCP; connect without keys)"
-        return "the daemon requires CURVE (connect with this host's keys and the daemon's public key)"
+            return "handshake failed: the daemon does not use CURVE (connect without keys)"
+        return "handshake failed: the daemon requires CURVE (connect with this host's keys)"
+    # The peer hung up mid-handshake. A mechanism mismatch can also end this way when
+    # the daemon closes the connection before this side has read its greeting.
     if curve:
-        return "CURVE handshake failed (wrong daemon public key?)"
-    return "handshake failed (not a ZeroMQ peer, or it closed the connection mid-handshake)"
+        return "CURVE handshake failed (wrong daemon public key, or a daemon without CURVE?)"
+    return "handshake failed (does the daemon require CURVE keys? or it is not a ZeroMQ peer)"
 
 
 class Client:
@@ -258,7 +260,7 @@ class Client:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise TransportError(f"{self.endpoint}: no reply within the deadline")
-            ready = dict(poller.poll(min(remaining, 0.2) * 1000))
+            ready = dict(poller.poll(max(1, round(min(remaining, 0.2) * 1000))))
             if self._monitor in ready:
                 self._check_monitor()
             if self._sock in ready:
