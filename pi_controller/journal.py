@@ -103,12 +103,17 @@ class Journal:
         self.retention_days = retention_days
         self.retention_mb = retention_mb
         self.records: dict[str, RunRecord] = {}
+        self.retired_path = root / "retired.txt"
+        self._retired = set(self.retired_path.read_text().split()) if self.retired_path.exists() else set()
         self._load()
 
     # -- start-up -----------------------------------------------------------------------
 
     def _load(self) -> None:
         for folder in sorted(self.runs_dir.iterdir()):
+            if folder.name.startswith("."):  # a staging folder of an interrupted create
+                shutil.rmtree(folder, ignore_errors=True)
+                continue
             meta_path = folder / "meta.json"
             if not meta_path.is_file():
                 log.warning("journal: %s has no meta.json; ignored", folder)
@@ -134,8 +139,15 @@ class Journal:
             with open(rows_path, "r+b") as fh:
                 fh.truncate(whole)
         rows = self._read_rows(folder)
+        meta = json.loads((folder / "meta.json").read_text())
         summary = summarise(rows, "incomplete", {
             "fault": {"code": "daemon_crash", "message": "the daemon stopped during the run"},
+            "message": "the daemon stopped during the run; rows up to the last flush are kept",
+            "n_ticks": meta["n_ticks"],
+            "clamped_ticks": None,
+            "settle_ticks": None,
+            "timing": {},
+            "ended_at": None,
             "recovered_at": time.time(),
         })
         _write_json_atomic(folder / "summary.json", summary)
@@ -166,6 +178,10 @@ class Journal:
     def read_activations(self, run_id: str) -> np.ndarray:
         return np.load(self.runs_dir / run_id / "activations.npy", allow_pickle=False)
 
+    def is_retired(self, run_id: str) -> bool:
+        """True if retention removed a run of this id (a re-send must not run it again)."""
+        return run_id in self._retired
+
     def mark_fetched(self, run_id: str) -> None:
         record = self.records[run_id]
         if not record.fetched:
@@ -175,12 +191,18 @@ class Journal:
     # -- writing --------------------------------------------------------------------------
 
     def create(self, run_id: str, meta: dict[str, Any], requested: np.ndarray) -> RunRecord:
+        # Build the folder under a temporary name and rename it into place, so a failure
+        # here never leaves a half-made run that would poison its run_id.
         folder = self.runs_dir / run_id
-        folder.mkdir()
-        np.save(folder / "activations.npy", requested, allow_pickle=False)
+        staging = self.runs_dir / f".{run_id}.new"
+        shutil.rmtree(staging, ignore_errors=True)
+        staging.mkdir()
+        np.save(staging / "activations.npy", requested, allow_pickle=False)
         meta = {**meta, "format_version": FORMAT_VERSION, "row_dtype": ROW_DTYPE.descr}
-        _write_json_atomic(folder / "meta.json", meta)
-        (folder / "rows.bin").touch()
+        _write_json_atomic(staging / "meta.json", meta)
+        (staging / "rows.bin").touch()
+        os.replace(staging, folder)
+        _fsync_dir(self.runs_dir)
         record = RunRecord(run_id, meta)
         self.records[run_id] = record
         return record
@@ -209,6 +231,12 @@ class Journal:
                 if r.run_id not in removed:
                     removed.append(r.run_id)
                     total -= sizes[r.run_id]
+        if removed:
+            with open(self.retired_path, "a") as fh:
+                fh.write("".join(f"{run_id}\n" for run_id in removed))
+                fh.flush()
+                os.fsync(fh.fileno())
+            self._retired.update(removed)
         for run_id in removed:
             shutil.rmtree(self.runs_dir / run_id)
             del self.records[run_id]

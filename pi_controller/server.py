@@ -80,11 +80,13 @@ class Daemon:
 
     def __init__(self, config: DaemonConfig) -> None:
         self.config = config
-        if config.keys is None and not config.insecure and not is_loopback(config.bind):
-            raise ConfigError(
-                f"daemon.bind: refusing to serve {config.bind} without CURVE keys "
-                "(give --keys DIR, or --insecure to accept plain TCP)"
-            )
+        if config.keys is None and not config.insecure:
+            for key, endpoint in (("bind", config.bind), ("telemetry_bind", config.telemetry_bind)):
+                if endpoint and not is_loopback(endpoint):
+                    raise ConfigError(
+                        f"daemon.{key}: refusing to serve {endpoint} without CURVE keys "
+                        "(give --keys DIR, or --insecure to accept plain TCP)"
+                    )
         self.rig: Rig = create_rig(config.rig_name, config.rig, seed=config.seed)
         try:
             self.caps = self.rig.capabilities()
@@ -116,9 +118,12 @@ class Daemon:
         }
 
     def _telemetry_bind(self) -> str:
+        """The PUB endpoint: as configured, else the command port + 1 (or a free port)."""
         if self.config.telemetry_bind:
             return self.config.telemetry_bind
         base, _, port = self.config.bind.rpartition(":")
+        if not self.config.bind.startswith("tcp://") or not port.isdigit() and port != "*":
+            raise ConfigError(f"daemon.telemetry_bind: give it explicitly for {self.config.bind}")
         if port in ("0", "*"):
             return self.config.bind
         return f"{base}:{int(port) + 1}"
@@ -234,12 +239,20 @@ class Daemon:
         digest = activations_hash(requested)
         known = self.journal.get(run_id)
         if known is not None:  # idempotence before busy
-            if known.activations_sha256 != digest or known.meta.get("options", {}) != options:
+            differs = [name for name, same in (
+                ("activations", known.activations_sha256 == digest),
+                ("options", known.meta.get("options", {}) == options),
+                ("rate_hz", known.meta.get("rate_hz") == rate_hz)) if not same]
+            if differs:
                 raise ProtocolError(
                     ErrorCode.RUN_ID_CONFLICT,
-                    f"run_id {run_id!r} is already used for a different activation sequence",
+                    f"run_id {run_id!r} is already used for a run with different "
+                    f"{', '.join(differs)}",
                 )
             return self._run_state(known)
+        if self.journal.is_retired(run_id):
+            raise ProtocolError(ErrorCode.RUN_ID_CONFLICT,
+                                f"run_id {run_id!r} was run, fetched and removed by retention")
         if self.estopped is not None:
             raise ProtocolError(ErrorCode.ESTOPPED,
                                 f"e-stop latched ({self.estopped}); send clear_estop first")
@@ -268,7 +281,12 @@ class Daemon:
             "clock": self.config.clock,
             "software_version": protocol.__version__,
         }
-        record = self.journal.create(run_id, meta, requested)
+        try:
+            record = self.journal.create(run_id, meta, requested)
+        except BaseException:
+            with self.rig_lock:
+                self.rig.end_run()
+            raise
         plan = RunPlan(run_id, requested, applied, clamped, rate_hz, run.activation_min,
                        settle_ticks=round(run.settle_s * rate_hz),
                        late_tolerance_ms=run.late_tolerance_ms)
@@ -302,7 +320,7 @@ class Daemon:
                     f"options.{name}: the {self.caps.name} rig does not support this feature "
                     f"(it offers: {offered})",
                 )
-            kinds = _WIRE_KINDS[spec.kind]
+            kinds = _WIRE_KINDS.get(spec.kind, ())
             if (isinstance(value, bool) and spec.kind != "bool") or not isinstance(value, kinds):
                 raise ProtocolError(ErrorCode.BAD_OPTION,
                                     f"options.{name}: must be {spec.kind}, got {type(value).__name__}")
@@ -465,7 +483,8 @@ class Daemon:
         step = max(1, self.config.telemetry_decimation)
         next_tick = active.published
         while next_tick < done or final:
-            tick = min(next_tick, done - 1) if done else 0
+            tick = done - 1 if final else next_tick
+            tick = max(tick, 0)
             row = active.rows[tick] if done else None
             self.telemetry_seq += 1
             body: dict[str, Any] = {

@@ -12,7 +12,7 @@ import zmq
 
 from protocol.errors import ProtocolError
 from protocol.messages import Envelope, decode_envelope
-from protocol.transport import ClientKeys, _common_options
+from protocol.transport import ClientKeys, apply_common_options
 
 
 class TelemetrySubscriber:
@@ -21,7 +21,7 @@ class TelemetrySubscriber:
     def __init__(self, endpoint: str, keys: ClientKeys | None) -> None:
         self.ctx = zmq.Context()
         self.sock = self.ctx.socket(zmq.SUB)
-        _common_options(self.sock)
+        apply_common_options(self.sock)
         if keys is not None:
             self.sock.curve_publickey = keys.public
             self.sock.curve_secretkey = keys.secret
@@ -33,7 +33,7 @@ class TelemetrySubscriber:
 
     def receive(self, timeout_s: float) -> Envelope | None:
         """The next telemetry message, or None after `timeout_s` without one."""
-        if not self.sock.poll(timeout_s * 1000):
+        if not self.sock.poll(int(timeout_s * 1000)):
             return None
         try:
             env = decode_envelope(self.sock.recv())

@@ -36,7 +36,7 @@ HEARTBEAT_TIMEOUT_MS = 1500
 DEFAULT_TIMEOUT_S = 10.0
 
 
-def _common_options(sock: zmq.Socket) -> None:
+def apply_common_options(sock: zmq.Socket) -> None:
     sock.setsockopt(zmq.LINGER, 0)
     sock.setsockopt(zmq.MAXMSGSIZE, MAX_SOCKET_BYTES)
     sock.setsockopt(zmq.HEARTBEAT_IVL, HEARTBEAT_IVL_MS)
@@ -76,7 +76,7 @@ class ServerSockets:
             self.router = self.ctx.socket(zmq.ROUTER)
             self.pub = self.ctx.socket(zmq.PUB)
             for sock in (self.router, self.pub):
-                _common_options(sock)
+                apply_common_options(sock)
                 if secret is not None:
                     sock.curve_server = True
                     sock.curve_secretkey = secret
@@ -179,7 +179,7 @@ class Client:
 
     def _open(self) -> None:
         sock = self.ctx.socket(zmq.DEALER)
-        _common_options(sock)
+        apply_common_options(sock)
         sock.setsockopt(zmq.ROUTING_ID, self.routing_id)
         sock.setsockopt(zmq.IMMEDIATE, 1)
         sock.setsockopt(zmq.RECONNECT_IVL, 100)
