@@ -39,7 +39,8 @@ class TreadmillConfig:
     cycles: int = 20  #: cycles per attempt
     drop_fraction: float = 0.25  #: transient dropped from each attempt before refinement
     max_fault_retries: int = 2  #: retries of a faulted attempt (same activations, new run_id)
-    scene: str | None = "treadmill"  #: run option `scene`, sent only if the rig offers it
+    scene: str | None = "treadmill"  #: run option `scene` of attempts, sent only if offered
+    babble_scene: str | None = "air"  #: scene of the babble (the paper babbled in the air)
     search: SearchConfig = field(default_factory=SearchConfig)
     map: MapConfig = field(default_factory=MapConfig)
 
@@ -106,10 +107,9 @@ class TreadmillExperiment:
         self.map: InverseMap | None = None
         self.joint_range: JointRange | None = None
         self.attempts: list[AttemptRecord] = []
-        self.options: dict[str, Any] = {}
         offered = self.session.meta["hello"].get("features", {})
-        if config.scene is not None and "scene" in offered:
-            self.options["scene"] = config.scene
+        self.options = scene_option(offered, config.scene)
+        self.babble_options = scene_option(offered, config.babble_scene)
 
     # -- the whole experiment ----------------------------------------------------------
 
@@ -220,7 +220,7 @@ class TreadmillExperiment:
                 raise LearnerError(f"attempt {k} failed {retries} times; last: {fault}")
 
     def _run_clean(self, run_id: str, acts: np.ndarray, label: str) -> RunResult:
-        result = self.client.run(run_id, acts, options=self.options,
+        result = self.client.run(run_id, acts, options=self.babble_options,
                                  progress=lambda d, n: self.report.bar(label, d, n))
         if result.state != "complete":
             raise LearnerError(f"run {run_id} ended {result.state}: {result.summary.get('fault')}")
@@ -253,6 +253,11 @@ class TreadmillExperiment:
         if self.attempts:
             self.report.line(f"resuming after attempt {self.attempts[-1].attempt} "
                              f"(best {self.search.state.best_reward_mm:.1f} mm)")
+
+
+def scene_option(offered: dict[str, Any], scene: str | None) -> dict[str, Any]:
+    """The `scene` run option, if the rig offers scenes (hardware has one: the real one)."""
+    return {"scene": scene} if scene is not None and "scene" in offered else {}
 
 
 def check_resumable(session: Session, hello: dict[str, Any], *, force: bool) -> None:

@@ -1,0 +1,140 @@
+"""`g2p train-map INPUT`: train an inverse map on a run log or an .npz and report its errors.
+
+INPUT is either a CSV run log (header of `protocol.columns` names, one row per tick; its
+angles and applied activations are resampled to a uniform grid and differentiated), or
+an .npz holding `kinematics` (N×6: q1, q̇1, q̈1, q2, q̇2, q̈2) and `activations` (N×k, any
+units). MSEs are reported in the activations' units (squared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from host_learner.dataset import kinematics_and_activations_from_log
+from host_learner.errors import DataError
+from host_learner.inverse_map import InverseMap, MapConfig, TrainingRecord
+from host_learner.logfile import read_log_csv
+from host_learner.trajectory import JointRange
+
+NPZ_ARRAYS = ("kinematics", "activations")
+
+
+def register(subparsers: Any) -> None:
+    """Add the `train-map` subcommand to an argparse subparsers object."""
+    defaults = MapConfig()
+    parser = subparsers.add_parser(
+        "train-map",
+        help="train an inverse map (kinematics → activations) and report its errors",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("input", type=Path, help="a CSV run log or an .npz (kinematics, activations)")
+    parser.add_argument("--out", type=Path, help="save the trained map to this file")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the split and initial weights (default %(default)s)"
+    )
+    parser.add_argument(
+        "--hidden", type=int, default=defaults.hidden, help="hidden units (default %(default)s)"
+    )
+    parser.add_argument("--max-epochs", type=int, default=defaults.max_epochs, help="default %(default)s")
+    parser.add_argument(
+        "--max-fail",
+        type=int,
+        default=defaults.max_fail,
+        help="stop after this many epochs without a better validation MSE (default %(default)s)",
+    )
+    parser.add_argument(
+        "--rate",
+        type=float,
+        metavar="HZ",
+        help="resampling rate of a CSV log (default: from its median tick interval; the rig runs at 78 Hz)",
+    )
+    parser.add_argument(
+        "--lowpass", type=float, metavar="HZ", help="zero-phase low-pass of a CSV log's angles"
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train, optionally save, print the report; returns the exit status."""
+    kin, act = load_training_data(args.input, rate_hz=args.rate, lowpass_hz=args.lowpass)
+    config = MapConfig(hidden=args.hidden, max_epochs=args.max_epochs, max_fail=args.max_fail)
+    inverse_map, record = InverseMap.fit(kin, act, config=config, seed=args.seed)
+    inverse_map.joint_range = JointRange.from_angles(kin[:, 0], kin[:, 3])
+    if args.out is not None:
+        inverse_map.save(args.out)
+    summary = _summary(record, args)
+    print(json.dumps(summary) if args.json else _text(summary))
+    return 0
+
+
+def load_training_data(
+    path: Path, *, rate_hz: float | None = None, lowpass_hz: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(kinematics N×6, activations N×k) from a CSV run log or an .npz."""
+    if not path.is_file():
+        raise DataError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        return _load_npz(path)
+    if suffix == ".csv":
+        return kinematics_and_activations_from_log(read_log_csv(path), rate_hz, lowpass_hz=lowpass_hz)
+    raise DataError(f"{path}: expected a .csv run log or an .npz, not {suffix or 'no suffix'}")
+
+
+def _load_npz(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        archive = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise DataError(f"{path}: not a readable .npz ({exc})") from exc
+    with archive:
+        missing = [name for name in NPZ_ARRAYS if name not in archive.files]
+        if missing:
+            found = ", ".join(archive.files) or "none"
+            raise DataError(f"{path} has no array {missing[0]!r} (arrays found: {found})")
+        try:
+            return archive["kinematics"], archive["activations"]
+        except ValueError as exc:  # e.g. an object array, which would need pickle
+            raise DataError(f"{path}: cannot read its arrays ({exc})") from exc
+
+
+def _summary(record: TrainingRecord, args: argparse.Namespace) -> dict[str, Any]:
+    return {
+        "input": str(args.input),
+        "n_samples": record.n_samples,
+        "n_train": record.n_train,
+        "n_val": record.n_val,
+        "n_test": record.n_test,
+        "train_mse": record.train_mse,
+        "val_mse": record.val_mse,
+        "test_mse": record.test_mse,
+        "epochs": record.epochs,
+        "best_epoch": record.best_epoch,
+        "stop_reason": record.stop_reason,
+        "wall_s": record.wall_s,
+        "seed": record.seed,
+        "out": None if args.out is None else str(args.out),
+    }
+
+
+def _text(summary: dict[str, Any]) -> str:
+    lines = [
+        f"{summary['input']}: {summary['n_samples']} samples "
+        f"({summary['n_train']} train / {summary['n_val']} validation / {summary['n_test']} test), "
+        f"seed {summary['seed']}",
+        f"  train MSE       {summary['train_mse']:.6g}",
+        f"  validation MSE  {summary['val_mse']:.6g}",
+        f"  test MSE        {summary['test_mse']:.6g}   (activations' units, squared)",
+        f"  epochs          {summary['epochs']} (kept epoch {summary['best_epoch']}), "
+        f"stopped: {summary['stop_reason']}",
+        f"  wall time       {summary['wall_s']:.3f} s",
+    ]
+    if summary["out"] is not None:
+        lines.append(f"  saved           {summary['out']}")
+    return "\n".join(lines)

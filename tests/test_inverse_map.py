@@ -1,0 +1,211 @@
+"""The inverse map: Gauss–Newton terms, Levenberg–Marquardt, early stopping, persistence."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import host_learner.inverse_map as inverse_map_module
+from host_learner.errors import ConfigError, DataError
+from host_learner.inverse_map import (
+    InverseMap,
+    MapConfig,
+    NetShape,
+    forward,
+    gauss_newton_terms,
+    min_samples,
+    split_indices,
+)
+from host_learner.trajectory import JointRange
+
+KIN_UNITS = np.array([30.0, 200.0, 3000.0, 40.0, 250.0, 4000.0])  # deg, deg/s, deg/s² scales
+
+
+def teacher_data(n: int, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Samples of a known 6 → 4 → 2 tanh network, inputs in kinematics-like units and
+    outputs as activations around 0.5. Its output weights are large enough that the
+    outputs nearly span (−1, 1), so after scaling to [−1, 1] the function is (almost
+    exactly) one a 4-unit student can represent."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1, 1, (n, 6))
+    w1, b1 = rng.normal(0, 0.8, (4, 6)), rng.normal(0, 0.3, 4)
+    w2, b2 = rng.normal(0, 0.8, (2, 4)), rng.normal(0, 0.2, 2)
+    outputs = np.tanh(3 * (np.tanh(x @ w1.T + b1) @ w2.T + b2))
+    return x * KIN_UNITS, 0.5 + 0.4 * outputs
+
+
+def noisy_data(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A smooth function of the kinematics plus noise (for fits that must overfit)."""
+    rng = np.random.default_rng(seed)
+    kin = rng.uniform(-1, 1, (n, 6)) * KIN_UNITS
+    clean = np.stack([np.sin(kin[:, 0] / 20), np.cos(kin[:, 3] / 30), kin[:, 1] / 400], axis=1)
+    return kin, 0.5 + 0.3 * clean + rng.normal(0, 0.1, (n, 3))
+
+
+def scaled_split(inverse_map: InverseMap, kin: np.ndarray, act: np.ndarray, idx: np.ndarray):
+    """Inputs with the row of ones and targets of `idx`, in the map's scaled units."""
+    s = inverse_map.scalers
+    x = 2 * (torch.from_numpy(kin[idx]) - s["x_min"]) / (s["x_max"] - s["x_min"]) - 1
+    t = 2 * (torch.from_numpy(act[idx]) - s["y_min"]) / (s["y_max"] - s["y_min"]) - 1
+    return torch.cat([x.T, torch.ones(1, len(idx), dtype=torch.float64)]), t.T
+
+
+def mse(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.mean((a - b) ** 2))
+
+
+@pytest.mark.parametrize("chunk", [16, 1024])
+def test_gauss_newton_terms_match_autograd(monkeypatch: pytest.MonkeyPatch, chunk: int) -> None:
+    monkeypatch.setattr(inverse_map_module, "CHUNK_SAMPLES", chunk)
+    shape = NetShape(6, 5, 3)
+    generator = torch.Generator().manual_seed(0)
+    theta = torch.randn(shape.n_params, dtype=torch.float64, generator=generator)
+    inputs = torch.cat(
+        [torch.rand(6, 70, dtype=torch.float64, generator=generator) * 2 - 1, torch.ones(1, 70)]
+    )
+    target = torch.rand(3, 70, dtype=torch.float64, generator=generator) * 2 - 1
+    jacobian = torch.autograd.functional.jacobian(lambda p: forward(p, inputs, shape).T.flatten(), theta)
+    residual = (target - forward(theta, inputs, shape)).T.flatten()
+    jtj, jte = gauss_newton_terms(theta, inputs, target, shape)
+    torch.testing.assert_close(jtj, jacobian.T @ jacobian, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(jte, jacobian.T @ residual, rtol=1e-12, atol=1e-12)
+
+
+def test_lm_recovers_a_known_network_and_beats_gradient_descent() -> None:
+    kin, act = teacher_data(600)
+    config = MapConfig(hidden=4, max_epochs=40, max_fail=40)
+    fitted, record = InverseMap.fit(kin, act, config=config, seed=0)
+    assert record.test_mse < 1e-7 * act.var()
+
+    # Plain full-batch gradient descent from the same initial weights, same epoch budget,
+    # best of a range of step sizes.
+    start, _ = InverseMap.fit(kin, act, config=dataclasses.replace(config, max_epochs=0), seed=0)
+    train_idx, _, test_idx = split_indices(len(kin), config.split, seed=0)
+    x_train, t_train = scaled_split(start, kin, act, train_idx)
+    gd_test_mse = []
+    for lr in (0.1, 0.3, 1.0, 3.0):
+        theta = torch.cat([start.w1.flatten(), start.w2.flatten()]).requires_grad_(True)
+        for _ in range(record.epochs):
+            loss = ((forward(theta, x_train, start.shape) - t_train) ** 2).mean()
+            (grad,) = torch.autograd.grad(loss, theta)
+            theta = (theta - lr * grad).detach().requires_grad_(True)
+        descended = InverseMap(theta.detach(), start.scalers, config)
+        gd_test_mse.append(mse(descended.predict(kin[test_idx]), act[test_idx]))
+    assert record.test_mse < min(gd_test_mse) / 1000
+    np.testing.assert_allclose(record.test_mse, mse(fitted.predict(kin[test_idx]), act[test_idx]), rtol=1e-9)
+
+
+def test_early_stopping_keeps_the_best_validation_weights() -> None:
+    kin, act = noisy_data(120)
+    config = MapConfig(hidden=20, max_fail=4)
+    fitted, record = InverseMap.fit(kin, act, config=config, seed=3)
+    assert record.stop_reason == "validation"
+    assert record.epochs - record.best_epoch == config.max_fail
+    assert len(record.val_mse_per_epoch) == record.epochs + 1
+    assert record.val_mse == min(record.val_mse_per_epoch) < record.val_mse_per_epoch[-1]
+    _, val_idx, _ = split_indices(len(kin), config.split, seed=3)
+    np.testing.assert_allclose(mse(fitted.predict(kin[val_idx]), act[val_idx]), record.val_mse, rtol=1e-9)
+
+
+def test_refinement_warm_starts_and_keeps_the_scalers() -> None:
+    kin, act = noisy_data(400, seed=1)
+    fitted, first = InverseMap.fit(kin[:300], act[:300], config=MapConfig(hidden=6, max_epochs=5), seed=0)
+    scalers = {name: value.clone() for name, value in fitted.scalers.items()}
+    before = fitted.predict(kin)
+    _, val_idx, _ = split_indices(400, fitted.config.split, seed=7)
+    record = fitted.refine(kin, act, seed=7)
+    assert record.warm_start and not first.warm_start and record.n_samples == 400
+    np.testing.assert_allclose(record.val_mse_per_epoch[0], mse(before[val_idx], act[val_idx]), rtol=1e-9)
+    assert record.val_mse <= record.val_mse_per_epoch[0]
+    assert all(torch.equal(scalers[name], fitted.scalers[name]) for name in scalers)
+    assert fitted.history == [first, record]
+
+
+def test_same_seed_gives_an_identical_map_and_another_seed_does_not() -> None:
+    kin, act = noisy_data(300)
+    config = MapConfig(hidden=6, max_epochs=8)
+    first, record_a = InverseMap.fit(kin, act, config=config, seed=11)
+    second, record_b = InverseMap.fit(kin, act, config=config, seed=11)
+    other, _ = InverseMap.fit(kin, act, config=config, seed=12)
+    assert torch.equal(first.w1, second.w1) and torch.equal(first.w2, second.w2)
+    assert dataclasses.replace(record_a, wall_s=0.0) == dataclasses.replace(record_b, wall_s=0.0)
+    assert not torch.equal(first.w1, other.w1)
+
+
+def test_save_load_round_trip_gives_identical_predictions(tmp_path: Path) -> None:
+    kin, act = noisy_data(300)
+    fitted, _ = InverseMap.fit(kin, act, config=MapConfig(hidden=5, max_epochs=5), seed=0)
+    fitted.refine(kin, act, seed=1)
+    fitted.joint_range = JointRange((-10.0, 4.0), (30.0, 35.0))
+    path = tmp_path / "map.pt"
+    fitted.save(path)
+    loaded = InverseMap.load(path)
+    np.testing.assert_array_equal(loaded.predict(kin), fitted.predict(kin))
+    assert loaded.config == fitted.config and loaded.shape == fitted.shape
+    assert loaded.joint_range == fitted.joint_range
+    assert loaded.history == fitted.history
+    assert loaded.history[0].versions["torch"] == torch.__version__
+
+
+def test_load_rejects_a_file_that_is_not_a_map(tmp_path: Path) -> None:
+    path = tmp_path / "junk.pt"
+    path.write_bytes(b"not a torch file")
+    with pytest.raises(DataError, match="not a readable inverse-map file"):
+        InverseMap.load(path)
+
+
+def test_training_fixes_the_thread_count_and_restores_it() -> None:
+    kin, act = noisy_data(100)
+    before = torch.get_num_threads()
+    _, record = InverseMap.fit(kin, act, config=MapConfig(hidden=3, max_epochs=2, torch_threads=1), seed=0)
+    assert record.torch_threads == 1 and torch.get_num_threads() == before
+
+
+def test_minimum_sample_count() -> None:
+    assert min_samples((0.7, 0.15, 0.15)) == 17
+    kin, act = noisy_data(16)
+    with pytest.raises(DataError, match="need at least 17 samples to split 70/15/15, got 16"):
+        InverseMap.fit(kin, act)
+    InverseMap.fit(*noisy_data(17), config=MapConfig(max_epochs=1))
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "message"),
+    [
+        (
+            lambda k, a: (np.where(np.arange(6) == 2, np.nan, k), a),
+            r"kinematics column 2 \(q̈1\) has nan at row 0",
+        ),
+        (lambda k, a: (k, a[:-1]), "different lengths: 50 vs 49"),
+        (lambda k, a: (k[:, :5], a), "kinematics must have 6 columns"),
+        (lambda k, a: (k.copy(), a.ravel()), "activations must be a 2-D array"),
+        (
+            lambda k, a: (np.column_stack([k[:, :4], np.full(len(k), 2.5), k[:, 5]]), a),
+            r"kinematics column 4 \(q̇2\) is constant \(2.5\): scaling .* divide by zero",
+        ),
+        (lambda k, a: (k, np.column_stack([a[:, :2], np.zeros(len(a))])), "activations column 2 is constant"),
+    ],
+)
+def test_bad_training_data_is_rejected(corrupt, message: str) -> None:
+    kin, act = corrupt(*noisy_data(50))
+    with pytest.raises(DataError, match=message):
+        InverseMap.fit(kin, act)
+
+
+def test_bad_configuration_is_rejected() -> None:
+    with pytest.raises(ConfigError, match="hidden must be ≥ 1"):
+        MapConfig(hidden=0)
+    with pytest.raises(ConfigError, match="split must be three positive fractions"):
+        MapConfig(split=(0.8, 0.15, 0.15))
+
+
+def test_predict_checks_its_input() -> None:
+    fitted, _ = InverseMap.fit(*noisy_data(60), config=MapConfig(hidden=3, max_epochs=1))
+    with pytest.raises(DataError, match=r"shape \(N, 6\)"):
+        fitted.predict(np.zeros((4, 5)))
+    with pytest.raises(DataError, match="NaN or inf"):
+        fitted.predict(np.full((2, 6), np.inf))

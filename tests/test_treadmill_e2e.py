@@ -1,0 +1,211 @@
+"""G2P end to end against the simulated daemon subprocess: a short session, kill and resume,
+and the bad inputs of sessions and connections."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from host_learner.local_daemon import KeySet, LocalDaemon
+from host_learner.session import Session
+
+pytestmark = pytest.mark.slow
+
+SHORT = ["--babble-s", "30", "--threshold", "-1000", "--exploit", "3", "--seed", "5", "--quiet"]
+
+
+def g2p(*args: str) -> list[str]:
+    return [sys.executable, "-m", "host_learner.cli", *args]
+
+
+def rig_args(daemon: LocalDaemon) -> list[str]:
+    return ["--pi", daemon.endpoint, "--keys", str(daemon.keys.host_dir),
+            "--pi-key", str(daemon.keys.daemon_public)]
+
+
+@pytest.fixture
+def sim(tmp_path: Path) -> Iterator[LocalDaemon]:
+    daemon = LocalDaemon.start(tmp_path / "d1", KeySet.create(tmp_path / "k1"), rig="sim")
+    yield daemon
+    daemon.stop()
+
+
+def attempts(session_dir: Path) -> list[dict]:
+    return [e for e in Session.open(session_dir).events() if e["kind"] == "attempt"]
+
+
+def final_map_prediction(session_dir: Path) -> np.ndarray:
+    session = Session.open(session_dir)
+    last = attempts(session_dir)[-1]["map_version"]
+    probe = np.random.default_rng(0).normal(size=(50, 6)) * [20, 100, 1000, 20, 100, 1000]
+    return session.load_map(last).predict(probe)
+
+
+def test_short_session_end_to_end(sim: LocalDaemon, tmp_path: Path) -> None:
+    session_dir = tmp_path / "sess-e2e"
+    out = subprocess.run(g2p("treadmill", *rig_args(sim), "--session", str(session_dir), *SHORT),
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert f"session: {session_dir}" in out.stdout
+    events = Session.open(session_dir).events()
+    kinds = [e["kind"] for e in events]
+    assert kinds[:2] == ["babble_run", "babble_map"] and kinds[-1] == "finished"
+    done = attempts(session_dir)
+    assert [a["attempt"] for a in done] == [1, 2, 3, 4]
+    assert [a["phase"] for a in done] == ["explore", "exploit", "exploit", "exploit"]
+    assert done[1]["sigma"] == pytest.approx(max(0.03, (600 - done[0]["best_reward_mm"]) / 9000))
+    assert all(a["map_version"] == a["attempt"] and a["refine_epochs"] >= 1 for a in done)
+    for a in done:  # every run stored losslessly and its reward is the daemon's
+        log = json.loads((session_dir / "runs" / f"{a['run_id']}.json").read_text())
+        assert log["rows"] == 20 * 80 and log["summary"]["reward_mm"] == a["reward_mm"]
+    babble = json.loads((session_dir / "runs" / "sess-e2e-babble.json").read_text())
+    assert babble["rows"] == 30 * 78
+    meta = json.loads((session_dir / "session.json").read_text())
+    assert meta["seed"] == 5 and meta["hello"]["rig"] == "sim"
+    assert "torch" in meta["software"] and "numpy" in meta["software"]
+
+
+def _wait_for(predicate, timeout_s: float = 120.0, poll_s: float = 0.005) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, "condition not reached"
+        time.sleep(poll_s)
+
+
+def test_killed_host_resumes_to_the_same_final_state(tmp_path: Path) -> None:
+    reference_daemon = LocalDaemon.start(tmp_path / "ref", KeySet.create(tmp_path / "kr"), rig="sim")
+    try:
+        ref_dir = tmp_path / "sess-kill"  # same name → same run_ids → same per-run noise
+        ref_dir_real = tmp_path / "reference" / "sess-kill"
+        ref_dir_real.parent.mkdir()
+        subprocess.run(g2p("treadmill", *rig_args(reference_daemon), "--session",
+                           str(ref_dir_real), *SHORT), check=True, timeout=300,
+                       capture_output=True)
+    finally:
+        reference_daemon.stop()
+
+    daemon = LocalDaemon.start(tmp_path / "live", KeySet.create(tmp_path / "kl"), rig="sim")
+    try:
+        args = g2p("treadmill", *rig_args(daemon), "--session", str(ref_dir), *SHORT)
+        client = daemon.client()
+        run2 = "sess-kill-a002"
+
+        # 1. SIGKILL while attempt 2 runs on the daemon.
+        host = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _wait_for(lambda: client.request("status").body["current_run"] == run2)
+        host.send_signal(signal.SIGKILL)
+        host.wait()
+        assert [a["attempt"] for a in attempts(ref_dir)] == [1]
+
+        # 2. Resume; SIGKILL between attempts, right after attempt 3 is logged.
+        host = subprocess.Popen([*args, "--resume"], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        _wait_for(lambda: len(attempts(ref_dir)) >= 3)
+        host.send_signal(signal.SIGKILL)
+        host.wait()
+
+        # 3. Resume to the end.
+        subprocess.run([*args, "--resume"], check=True, timeout=300, capture_output=True)
+        runs = [r["run_id"] for r in client.request("list_runs").body["runs"]]
+    finally:
+        daemon.stop()
+
+    done, ref = attempts(ref_dir), attempts(ref_dir_real)
+    assert [a["attempt"] for a in done] == [1, 2, 3, 4]  # none repeated, none lost
+    assert sorted(runs) == sorted(["sess-kill-babble"] + [a["run_id"] for a in done])
+    for mine, theirs in zip(done, ref, strict=True):
+        assert mine["run_id"] == theirs["run_id"]
+        assert mine["features"] == theirs["features"]
+        assert mine["reward_mm"] == theirs["reward_mm"]
+        assert mine["val_mse"] == theirs["val_mse"]
+    np.testing.assert_array_equal(final_map_prediction(ref_dir), final_map_prediction(ref_dir_real))
+
+
+def test_existing_session_is_refused_without_resume(sim: LocalDaemon, tmp_path: Path) -> None:
+    session_dir = tmp_path / "exists"
+    session_dir.mkdir()
+    (session_dir / "precious.txt").write_text("keep me")
+    out = subprocess.run(g2p("treadmill", *rig_args(sim), "--session", str(session_dir), *SHORT),
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1
+    assert "already exists" in out.stderr and "--resume" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+    assert (session_dir / "precious.txt").read_text() == "keep me"
+
+
+@pytest.mark.parametrize("damage", ["session_json", "events_truncated", "run_log"])
+def test_corrupt_session_names_the_file_and_changes_nothing(
+        sim: LocalDaemon, tmp_path: Path, damage: str) -> None:
+    session_dir = tmp_path / f"dmg-{damage.replace('_', '-')}"
+    subprocess.run(g2p("babble", *rig_args(sim), "--session", str(session_dir), *SHORT),
+                   check=True, timeout=120, capture_output=True)
+    if damage == "session_json":
+        target = session_dir / "session.json"
+        target.write_text(target.read_text()[:40])
+    elif damage == "events_truncated":
+        target = session_dir / "events.jsonl"
+        target.write_text(target.read_text()[:-20])
+    else:
+        target = session_dir / "runs" / f"{session_dir.name}-babble.csv"
+        lines = target.read_text().splitlines(keepends=True)
+        target.write_text("".join(lines[: len(lines) // 2]))
+    before = {p: p.read_bytes() for p in session_dir.rglob("*") if p.is_file()}
+    out = subprocess.run(g2p("treadmill", *rig_args(sim), "--session", str(session_dir),
+                             "--resume", *SHORT), capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1
+    assert str(target) in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+    after = {p: p.read_bytes() for p in session_dir.rglob("*") if p.is_file()}
+    assert after == before
+
+
+def test_resume_against_another_rig_config_is_refused_unless_forced(
+        sim: LocalDaemon, tmp_path: Path) -> None:
+    session_dir = tmp_path / "moved"
+    subprocess.run(g2p("babble", *rig_args(sim), "--session", str(session_dir), *SHORT),
+                   check=True, timeout=120, capture_output=True)
+    config = tmp_path / "other.toml"
+    config.write_text("[rig]\nbelt_friction_n = 1.5\n")
+    other = LocalDaemon.start(tmp_path / "d2", KeySet.create(tmp_path / "k2"), rig="sim",
+                              config=config)
+    try:
+        out = subprocess.run(g2p("babble", *rig_args(other), "--session", str(session_dir),
+                                 "--resume", *SHORT), capture_output=True, text=True, timeout=60)
+        assert out.returncode == 1 and "config" in out.stderr and "--force" in out.stderr
+        forced = subprocess.run(g2p("babble", *rig_args(other), "--session", str(session_dir),
+                                    "--resume", "--force", *SHORT),
+                                capture_output=True, text=True, timeout=120)
+        assert forced.returncode == 0, forced.stderr
+    finally:
+        other.stop()
+
+
+def test_unreachable_daemon_fails_within_seconds(tmp_path: Path) -> None:
+    keys = KeySet.create(tmp_path / "k")
+    endpoint = "tcp://127.0.0.1:9"  # discard port: nothing listens
+    t0 = time.monotonic()
+    out = subprocess.run(g2p("status", "--pi", endpoint, "--keys", str(keys.host_dir),
+                             "--pi-key", str(keys.daemon_public), "--timeout", "2"),
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1
+    assert endpoint in out.stderr and "cannot reach" in out.stderr
+    assert time.monotonic() - t0 < 20
+
+
+def test_refusing_daemon_fails_within_seconds(sim: LocalDaemon, tmp_path: Path) -> None:
+    stranger = KeySet.create(tmp_path / "stranger")  # a host the daemon has never allowed
+    t0 = time.monotonic()
+    out = subprocess.run(g2p("status", "--pi", sim.endpoint, "--keys", str(stranger.host_dir),
+                             "--pi-key", str(sim.keys.daemon_public)),
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1
+    assert sim.endpoint in out.stderr and "refused this host's key" in out.stderr
+    assert time.monotonic() - t0 < 10
