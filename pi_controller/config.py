@@ -79,9 +79,9 @@ def _build(cls: type, table: dict[str, Any], section: str) -> Any:
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 raise ConfigError(f"{section}.{key}: must be a number, got {value!r}")
             value = float(value)
-        elif isinstance(default, int) and not isinstance(default, bool):
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ConfigError(f"{section}.{key}: must be an integer, got {value!r}")
+        elif (isinstance(default, int) and not isinstance(default, bool)
+              and (isinstance(value, bool) or not isinstance(value, int))):
+            raise ConfigError(f"{section}.{key}: must be an integer, got {value!r}")
         kwargs[key] = value
     return cls(**kwargs)
 

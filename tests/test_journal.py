@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.columns import ROW_DTYPE, empty_rows
 from pi_controller.journal import Journal, summarise
+from protocol.columns import ROW_DTYPE, empty_rows
 
 
 def make_run(journal: Journal, run_id: str, rows: int, *, finish: bool = True,
@@ -67,7 +67,7 @@ def test_size_retention_removes_oldest_fetched_first(tmp_path: Path) -> None:
 
 
 def test_an_interrupted_create_leaves_no_run(tmp_path: Path) -> None:
-    journal = Journal(tmp_path)
+    Journal(tmp_path)
     staging = tmp_path / "runs" / ".half.new"
     staging.mkdir()
     (staging / "activations.npy").write_bytes(b"partial")

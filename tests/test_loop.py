@@ -8,13 +8,13 @@ import threading
 import numpy as np
 import pytest
 
-from protocol.columns import FLAG_CLAMPED, FLAG_LATE, FLAG_OVERRUN, empty_rows
 from pi_controller.clock import VirtualClock
 from pi_controller.loop import DONE, RunPlan, run_loop
 from pi_controller.rig import Rig
 from pi_controller.rigs import create_rig
 from pi_controller.rigs.fake import FakeRig
 from pi_controller.safety import SafetyGuard, SafetyLimits, clamp
+from protocol.columns import FLAG_CLAMPED, FLAG_LATE, FLAG_OVERRUN, empty_rows
 
 RATE = 78.0
 PERIOD_NS = 1e9 / RATE

@@ -74,7 +74,13 @@ class FakeRig(Rig):
         self._seed = seed
         self._closed = False
         self._duty = np.zeros(3)
-        self._reset_state()
+        self._q_deg = np.array([params.hip_rest_deg, params.knee_rest_deg])
+        self._last_deg = [params.hip_rest_deg, params.knee_rest_deg]
+        self._treadmill_mm = 0.0
+        self._last_treadmill = 0.0
+        self._period_s = 1.0 / 78.0
+        self._tick = 0
+        self._rng = np.random.default_rng(seed)
         self._run_faults: tuple[FaultSpec, ...] = ()
 
     @classmethod
@@ -195,16 +201,6 @@ class FakeRig(Rig):
     def duties(self) -> np.ndarray:
         """The duties currently written (for tests of the daemon's safety paths)."""
         return self._duty.copy()
-
-    def _reset_state(self) -> None:
-        p = self._params
-        self._q_deg = np.array([p.hip_rest_deg, p.knee_rest_deg])
-        self._last_deg = [p.hip_rest_deg, p.knee_rest_deg]
-        self._treadmill_mm = 0.0
-        self._last_treadmill = 0.0
-        self._period_s = 1.0 / 78.0
-        self._tick = 0
-        self._rng = np.random.default_rng(self._seed)
 
     def _foot_x_mm(self) -> float:
         q1, q2 = np.radians(self._q_deg)
