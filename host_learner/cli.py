@@ -29,11 +29,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except LearnerError as exc:
+    except (LearnerError, OSError) as exc:
         if args.debug:
             raise
         print(f"g2p: error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print("g2p: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

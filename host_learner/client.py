@@ -17,7 +17,7 @@ import numpy as np
 
 from host_learner.errors import LearnerError
 from protocol.columns import COLUMN_NAMES
-from protocol.errors import RemoteError, TransportError
+from protocol.errors import HandshakeError, RemoteError, TransportError
 from protocol.keys import DAEMON_KEY, KeyFileError
 from protocol.limits import DEFAULT_FETCH_ROWS
 from protocol.transport import Client, ClientKeys
@@ -88,10 +88,11 @@ class RigClient:
         for attempt in range(self.retries + 1):
             try:
                 return self._client.request(mtype, body).body
+            except HandshakeError as exc:
+                last = exc
+                break  # a key problem does not heal by retrying
             except TransportError as exc:
                 last = exc
-                if "refused this host's key" in str(exc) or "handshake failed" in str(exc):
-                    break  # a key problem does not heal by retrying
                 time.sleep(min(2.0, 0.2 * 2**attempt))
             except RemoteError as exc:
                 raise RunFailed(exc.code, exc.message) from None

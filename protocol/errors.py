@@ -50,3 +50,8 @@ class RemoteError(RuntimeError):
 
 class TransportError(ConnectionError):
     """The connection failed: refused key, wrong server key, peer silent past its deadline."""
+
+
+class HandshakeError(TransportError):
+    """The ZMTP/CURVE handshake failed: a refused host key, a wrong daemon key or a
+    mechanism mismatch. Retrying does not help."""

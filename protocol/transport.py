@@ -19,7 +19,7 @@ import zmq
 from zmq.auth.thread import ThreadAuthenticator
 from zmq.utils.monitor import recv_monitor_message
 
-from protocol.errors import ProtocolError, RemoteError, TransportError
+from protocol.errors import HandshakeError, ProtocolError, RemoteError, TransportError
 from protocol.keys import (
     ALLOW_DIR,
     DAEMON_KEY,
@@ -209,7 +209,7 @@ class Client:
             kind = event["event"]
             if kind in _FAIL_EVENTS:
                 why = _handshake_failure(kind, event["value"], self.keys is not None)
-                raise TransportError(f"{self.endpoint}: {why}")
+                raise HandshakeError(f"{self.endpoint}: {why}")
             if kind == zmq.EVENT_HANDSHAKE_SUCCEEDED:
                 self._connected_once = True
             elif kind == zmq.EVENT_DISCONNECTED and self._connected_once:
