@@ -18,13 +18,15 @@ import platform
 import time
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from host_learner.errors import LearnerError
-from host_learner.inverse_map import InverseMap
 from host_learner.logfile import read_log_csv, write_log_csv
+
+if TYPE_CHECKING:  # torch is imported only when a map is loaded
+    from host_learner.inverse_map import InverseMap
 
 SESSION_FORMAT = 1
 LOG_FORMAT = 1
@@ -195,6 +197,8 @@ class Session:
         return path
 
     def load_map(self, version: int) -> InverseMap:
+        from host_learner.inverse_map import InverseMap
+
         path = self.map_path(version)
         if not path.is_file():
             raise SessionError(f"{path} does not exist")

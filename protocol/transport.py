@@ -34,6 +34,8 @@ from protocol.messages import UNKNOWN_REQUEST_ID, Envelope, decode_envelope
 HEARTBEAT_IVL_MS = 500
 HEARTBEAT_TIMEOUT_MS = 1500
 DEFAULT_TIMEOUT_S = 10.0
+#: How long a client keeps retrying a refused TCP connect before it reports it.
+REFUSED_GRACE_S = 1.0
 
 
 def apply_common_options(sock: zmq.Socket) -> None:
@@ -192,6 +194,7 @@ class Client:
         sock.connect(self.endpoint)
         self._sock = sock
         self._connected_once = False
+        self._refused = False  #: a TCP connect was refused (EVENT_CONNECT_RETRIED)
 
     def _reset(self) -> None:
         if self._sock is not None:
@@ -210,7 +213,9 @@ class Client:
             if kind in _FAIL_EVENTS:
                 why = _handshake_failure(kind, event["value"], self.keys is not None)
                 raise HandshakeError(f"{self.endpoint}: {why}")
-            if kind == zmq.EVENT_HANDSHAKE_SUCCEEDED:
+            if kind == zmq.EVENT_CONNECT_RETRIED:
+                self._refused = True
+            elif kind == zmq.EVENT_HANDSHAKE_SUCCEEDED:
                 self._connected_once = True
             elif kind == zmq.EVENT_DISCONNECTED and self._connected_once:
                 raise TransportError(
@@ -237,14 +242,23 @@ class Client:
         return reply
 
     def _send(self, data: bytes, deadline: float) -> None:
+        """Queue the request once a connection exists. A refused TCP connect that keeps
+        being refused for REFUSED_GRACE_S fails early; otherwise the deadline decides."""
         assert self._sock is not None
+        started = time.monotonic()
         while True:
             self._check_monitor()
             try:
                 self._sock.send(data, flags=zmq.NOBLOCK)
                 return
             except zmq.Again:
-                if time.monotonic() > deadline:
+                now = time.monotonic()
+                if self._refused and not self._connected_once and now - started > REFUSED_GRACE_S:
+                    raise TransportError(
+                        f"{self.endpoint}: cannot reach the daemon (connection refused: is it "
+                        "running, and is the address right?)"
+                    ) from None
+                if now > deadline:
                     raise TransportError(
                         f"{self.endpoint}: cannot reach the daemon (no connection within the "
                         "deadline: is it running, and is the address right?)"

@@ -22,7 +22,6 @@ from host_learner.progress import Reporter
 from host_learner.search import N_FEATURES, SearchConfig
 from host_learner.session import Session
 from host_learner.trajectory import JointRange, attempt_activations
-from host_learner.treadmill import TreadmillConfig, scene_option
 
 
 def register(subparsers: Any) -> None:
@@ -43,6 +42,8 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from host_learner.treadmill import TreadmillConfig, scene_option  # imports torch
+
     session = Session.open(args.session)
     config = TreadmillConfig.from_dict(session.meta["config"])
     inverse_map = session.load_map(0)

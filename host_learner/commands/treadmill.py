@@ -14,7 +14,7 @@ import shutil
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from host_learner.client import RigClient
 from host_learner.commands.rig_args import add_rig_args, connect
@@ -22,14 +22,11 @@ from host_learner.errors import LearnerError
 from host_learner.progress import Reporter
 from host_learner.search import SearchConfig
 from host_learner.session import Session, SessionError
-from host_learner.treadmill import (
-    ATTEMPT_HEADER,
-    TreadmillConfig,
-    TreadmillExperiment,
-    check_resumable,
-)
 from protocol.errors import ProtocolError
 from protocol.messages import check_run_id
+
+if TYPE_CHECKING:
+    from host_learner.treadmill import TreadmillConfig
 
 
 def register(subparsers: Any) -> None:
@@ -69,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def config_from_args(args: argparse.Namespace) -> TreadmillConfig:
+    from host_learner.treadmill import TreadmillConfig
+
     search = replace(SearchConfig(), max_explore=args.max_explore,
                      exploit_attempts=args.exploit, threshold_mm=args.threshold)
     return TreadmillConfig(babble_s=args.babble_s, search=search)
@@ -76,6 +75,8 @@ def config_from_args(args: argparse.Namespace) -> TreadmillConfig:
 
 def open_session(client: RigClient, args: argparse.Namespace) -> tuple[Session, TreadmillConfig]:
     """Create or resume the session directory named by the arguments."""
+    from host_learner.treadmill import TreadmillConfig, check_resumable
+
     hello = client.hello()
     kind = "babble" if args.babble_only else "treadmill"
     root = args.session or Path("sessions") / f"{kind}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -114,6 +115,9 @@ def import_babble(source: Session, target: Session) -> None:
 
 
 def run_session(client: RigClient, args: argparse.Namespace, reporter: Reporter) -> Session:
+    # torch is imported here, not at start-up, so light commands stay quick
+    from host_learner.treadmill import ATTEMPT_HEADER, TreadmillExperiment
+
     session, config = open_session(client, args)
     experiment = TreadmillExperiment(client, session, config, reporter)
     if args.babble_only:
