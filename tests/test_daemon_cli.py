@@ -1,0 +1,72 @@
+"""Daemon and host command lines as subprocesses: idle timeout, safe-off, monitor, status."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from host_learner.local_daemon import KeySet, LocalDaemon
+
+pytestmark = pytest.mark.slow
+
+
+def test_outputs_go_off_after_the_idle_timeout(tmp_path: Path) -> None:
+    config = tmp_path / "idle.toml"
+    config.write_text("[run]\nidle_timeout_s = 0.5\n")
+    with LocalDaemon.start(tmp_path, KeySet.create(tmp_path / "k"), rig="fake",
+                           config=config) as daemon:
+        client = daemon.client()
+        client.request("start_run", {"run_id": "i1", "activations": np.full((10, 3), 0.5)})
+        deadline = time.monotonic() + 10
+        while client.request("status", {"run_id": "i1"}).body["state"] == "running":
+            assert time.monotonic() < deadline
+        assert client.request("status").body["outputs"] == "idle"
+        time.sleep(1.0)
+        assert client.request("status").body["outputs"] == "off"
+        assert any(e.get("event") == "outputs" and e.get("state") == "off"
+                   for e in daemon.log_events())
+
+
+def test_safe_off_sets_every_output_off() -> None:
+    out = subprocess.run([sys.executable, "-m", "pi_controller.cli", "safe-off", "--rig", "fake"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "every output set off" in out.stdout
+
+
+def test_safe_off_with_a_bad_config_is_one_clear_line(tmp_path: Path) -> None:
+    config = tmp_path / "bad.toml"
+    config.write_text("[rig]\nname = 'warp'\n")
+    out = subprocess.run([sys.executable, "-m", "pi_controller.cli", "safe-off", "--config",
+                          str(config)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1
+    assert out.stderr.strip() == ("g2p-pi: error: rig.name: unknown rig 'warp' "
+                                  "(known: fake, hardware, replay, sim)")
+
+
+def test_status_and_monitor_commands(tmp_path: Path) -> None:
+    keys = KeySet.create(tmp_path / "k")
+    with LocalDaemon.start(tmp_path, keys, rig="fake", clock="real") as daemon:
+        rig = ["--pi", daemon.endpoint, "--keys", str(keys.host_dir),
+               "--pi-key", str(keys.daemon_public)]
+        monitor = subprocess.Popen([sys.executable, "-m", "host_learner.cli", "monitor", *rig,
+                                    "--duration", "6", "--lines"],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(2.5)  # let the subscriber connect (late subscribers miss messages)
+        client = daemon.client()
+        client.request("start_run", {"run_id": "m1", "activations": np.full((156, 3), 0.5)})
+        out, err = monitor.communicate(timeout=30)
+        assert monitor.returncode == 0, err
+        lines = [line for line in out.splitlines() if line.startswith("run m1")]
+        assert len(lines) > 10
+        assert "hip" in lines[0] and "belt" in lines[0] and "late" in lines[0]
+        assert "complete" in lines[-1]
+        status = subprocess.run([sys.executable, "-m", "host_learner.cli", "status", *rig],
+                                capture_output=True, text=True, timeout=60)
+        assert status.returncode == 0, status.stderr
+        assert "rig fake" in status.stdout and "m1" in status.stdout
