@@ -17,6 +17,7 @@ from typing import Any, Self
 
 import numpy as np
 
+from pi_controller.errors import RunRefused
 from protocol.columns import (
     FLAG_HIP_INVALID,
     FLAG_KNEE_INVALID,
@@ -89,6 +90,19 @@ class RigCapabilities:
     min_rate_hz: float = 1.0
     max_rate_hz: float = 500.0
     features: Mapping[str, FeatureSpec] = field(default_factory=dict)
+
+    def check_run(self, options: Mapping[str, Any], rate_hz: float) -> None:
+        """Refuse (RunRefused naming the field) a rate outside the range or an option
+        that is not one of the features."""
+        if not self.min_rate_hz <= rate_hz <= self.max_rate_hz:
+            raise RunRefused(
+                f"rate_hz: {rate_hz} Hz is outside {self.min_rate_hz}..{self.max_rate_hz} Hz",
+                field="rate_hz",
+            )
+        unknown = sorted(set(options) - set(self.features))
+        if unknown:
+            raise RunRefused(f"{unknown[0]}: the {self.name} rig has no such feature",
+                             field=unknown[0])
 
 
 class Rig(abc.ABC):

@@ -159,9 +159,7 @@ class SimRig(Rig):
     ) -> None:
         self._check_open()
         steps = self._steps_per_tick(rate_hz)
-        unknown = sorted(set(options) - set(self._caps.features))
-        if unknown:
-            raise RunRefused(f"{unknown[0]}: the sim rig has no such feature", field=unknown[0])
+        self._caps.check_run(options, rate_hz)
         scene = options.get("scene", self._default_scene)
         if scene not in SCENES:
             raise RunRefused(f"scene: must be one of {list(SCENES)}, got {scene!r}", field="scene")

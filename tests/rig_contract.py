@@ -24,8 +24,10 @@ def babble(n: int, seed: int = 0) -> np.ndarray:
     return rng.uniform(0.15, 1.0, size=(n, 3))
 
 
-def run_ticks(rig: Rig, activations: np.ndarray, run_id: str = "contract-1") -> list[Sample]:
-    rig.begin_run(run_id, activations, {}, RATE_HZ)
+def run_ticks(rig: Rig, activations: np.ndarray, run_id: str = "contract-1",
+              options: dict | None = None) -> list[Sample]:
+    """One run as the daemon's loop does it: read, then drive, each tick; idle at the end."""
+    rig.begin_run(run_id, activations, options or {}, RATE_HZ)
     samples = []
     for row in activations:
         samples.append(rig.read())

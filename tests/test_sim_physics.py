@@ -15,6 +15,7 @@ from sim_bridge.model import MOTORS, ROUTING_SIGNS, build_model, moment_arms_m
 from sim_bridge.motor_model import MotorModel
 from sim_bridge.params import SimParams
 from sim_bridge.sim_rig import SimRig
+from tests.rig_contract import run_ticks
 
 RATE_HZ = 78.0
 CYCLE_TICKS = 78  #: one ≈1 s cycle at 78 Hz, as in the paper's attempts
@@ -47,14 +48,7 @@ def gait(n_cycles: int = 20) -> np.ndarray:
 
 
 def run(rig: SimRig, activations: np.ndarray, options: dict, run_id: str = "p") -> list[Sample]:
-    rig.begin_run(run_id, activations, options, RATE_HZ)
-    samples = []
-    for row in activations:
-        samples.append(rig.read())
-        rig.drive(row)
-    rig.idle(0.15)
-    rig.end_run()
-    return samples
+    return run_ticks(rig, activations, run_id, options)
 
 
 @pytest.fixture(scope="module")

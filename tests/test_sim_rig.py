@@ -39,14 +39,7 @@ class TestSimRigContract(RigContract):
 
 
 def run_with(rig: Rig, activations: np.ndarray, options: dict, run_id: str = "r") -> list[Sample]:
-    rig.begin_run(run_id, activations, options, RATE_HZ)
-    samples = []
-    for row in activations:
-        samples.append(rig.read())
-        rig.drive(row)
-    rig.idle(0.15)
-    rig.end_run()
-    return samples
+    return run_ticks(rig, activations, run_id, options)
 
 
 def angles(samples: list[Sample]) -> np.ndarray:

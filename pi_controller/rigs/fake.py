@@ -108,16 +108,7 @@ class FakeRig(Rig):
     def begin_run(
         self, run_id: str, activations: np.ndarray, options: Mapping[str, Any], rate_hz: float
     ) -> None:
-        caps = self.capabilities()
-        if not caps.min_rate_hz <= rate_hz <= caps.max_rate_hz:
-            raise RunRefused(
-                f"rate_hz: {rate_hz} Hz is outside {caps.min_rate_hz}..{caps.max_rate_hz} Hz",
-                field="rate_hz",
-            )
-        unknown = set(options) - set(caps.features)
-        if unknown:
-            name = sorted(unknown)[0]
-            raise RunRefused(f"{name}: the fake rig has no such feature", field=name)
+        self.capabilities().check_run(options, rate_hz)
         try:
             run_faults = parse_faults(options.get("fault"), "fault")
         except ConfigError as exc:

@@ -21,7 +21,7 @@ from pi_controller.drivers.amt203 import AMT203
 from pi_controller.drivers.ina219 import INA219Sensor, PowerReading, PowerSampler, SMBusI2C
 from pi_controller.drivers.pwm import PWMOutput, activation_to_duty, open_pwm
 from pi_controller.drivers.quadrature import TreadmillCounter
-from pi_controller.errors import DeviceError, RigFault, RunRefused
+from pi_controller.errors import DeviceError, RigFault
 from pi_controller.hardware_config import (
     ENCODERS,
     MOTORS,
@@ -210,15 +210,7 @@ class HardwareRig(Rig):
         self, run_id: str, activations: np.ndarray, options: Mapping[str, Any], rate_hz: float
     ) -> None:
         """Zero the treadmill position and start a fresh energy interval."""
-        caps = self.capabilities()
-        if not caps.min_rate_hz <= rate_hz <= caps.max_rate_hz:
-            raise RunRefused(
-                f"rate_hz: {rate_hz} Hz is outside {caps.min_rate_hz}..{caps.max_rate_hz} Hz",
-                field="rate_hz",
-            )
-        if options:
-            name = sorted(options)[0]
-            raise RunRefused(f"{name}: the hardware rig has no such feature", field=name)
+        self.capabilities().check_run(options, rate_hz)
         self._treadmill.reset()
         self._take_power()
 
