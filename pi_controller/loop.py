@@ -1,7 +1,9 @@
 """The fixed-rate loop (DESIGN §3): one activation sequence, one row per tick.
 
-Tick k has the absolute deadline t0 + k·T on the injected clock. A late tick is
-recorded and the grid is kept (no bunching to catch up). The loop writes each
+Ticks have absolute deadlines t0 + s·T on the injected clock, s the grid slot (tick k
+normally sits in slot k). A late tick is recorded and the grid is kept: a tick whose
+work runs past the next deadline is flagged as an overrun, and the next tick takes
+the next free slot instead of running at once (no bunching to catch up). The loop writes each
 row into a preallocated array and hands its index to the journal writer through
 a queue; it never touches ZeroMQ or the disk. Whatever happens — the sequence
 ends, an abort, a fault, an exception — the outputs go back to idle tension.
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 import os
 import queue
 import threading
@@ -81,7 +84,7 @@ def run_loop(
     n = len(plan.applied)
     period_ns = 1e9 / plan.rate_hz
     late_ns = plan.late_tolerance_ms * 1e6
-    done = 0
+    done = slot = 0
     state, fault_code, message = "complete", None, None
     t0 = clock.now_ns()
     try:
@@ -95,7 +98,7 @@ def run_loop(
             if stop.is_set():
                 state, message = "aborted", "aborted on request"
                 break
-            deadline = t0 + round(k * period_ns)
+            deadline = t0 + round(slot * period_ns)
             clock.sleep_until(deadline)
             start = clock.now_ns()
             sample = rig.read()
@@ -108,8 +111,12 @@ def run_loop(
                 flags |= FLAG_CLAMPED
             if lateness > late_ns:
                 flags |= FLAG_LATE
-            if end > t0 + round((k + 1) * period_ns):
+            slot += 1
+            if end > t0 + round(slot * period_ns):
+                # The work ran past the next deadline: the next tick takes the next free
+                # slot of the grid (skipping the missed ones) instead of bunching.
                 flags |= FLAG_OVERRUN
+                slot = math.ceil((end - t0) / period_ns)
             row = rows[k]
             row["tick"] = k
             row["t_start_s"] = (start - t0) / 1e9
@@ -139,7 +146,10 @@ def run_loop(
             rig.idle(plan.idle_tension)
         finally:
             row_queue.put(DONE)
-    return LoopResult(state, done, fault_code, message, t0, timing_stats(rows[:done], plan.rate_hz))
+    timing = timing_stats(rows[:done], plan.rate_hz)
+    if done:
+        timing["skipped_slots"] = slot - done
+    return LoopResult(state, done, fault_code, message, t0, timing)
 
 
 def timing_stats(rows: np.ndarray, rate_hz: float) -> dict[str, float]:

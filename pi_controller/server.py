@@ -13,6 +13,7 @@ import logging
 import os
 import queue
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -148,6 +149,9 @@ class Daemon:
         """Answer requests until SIGTERM/SIGINT; then stop the run, idle, close."""
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: self.shutdown_requested.set())
+        # The loop thread waits for the GIL whenever the main thread runs Python; a 1 ms
+        # switch interval (default 5 ms) bounds that wait well under one 12.8 ms tick.
+        sys.setswitchinterval(0.001)
         self.journal.apply_retention()
         event(log, "serving", event="serving", endpoint=self.sockets.endpoint,
               telemetry=self.sockets.telemetry_endpoint, rig=self.caps.name,

@@ -69,20 +69,39 @@ def test_ticks_land_on_the_grid() -> None:
 
 def test_late_tick_is_recorded_and_the_grid_kept() -> None:
     clock = VirtualClock()
-    rig = SlowRig(clock, {10: 5_000_000, 20: 20_000_000})  # 5 ms late read, 20 ms overrun
+    rig = SlowRig(clock, {10: 5_000_000, 20: 20_000_000})  # a 5 ms read, then a 20 ms one
     result, rows, _ = execute(rig, clock, plan_for(np.full((40, 3), 0.5)))
-    # tick 10's read took 5 ms: it ends late (overrun? no: 5 ms < one period)
+    period_ms = PERIOD_NS / 1e6
+    # tick 10's 5 ms read ends before the next deadline: no overrun, tick 11 on time
     assert not rows["flags"][10] & FLAG_OVERRUN
-    # tick 20's read took 20 ms: the tick overruns and tick 21 starts late
+    assert rows["lateness_ms"][11] == 0
+    # tick 20's 20 ms read runs past deadline 21: an overrun, and tick 21 takes slot 22
     assert rows["flags"][20] & FLAG_OVERRUN
-    assert rows["flags"][21] & FLAG_LATE
-    assert rows["lateness_ms"][21] == pytest.approx(20 - PERIOD_NS / 1e6, abs=1e-6)
-    # the grid is kept: tick 22 is back on its deadline, no bunching
-    assert rows["lateness_ms"][22] == 0
-    assert rows["t_start_s"][22] == pytest.approx(round(22 * PERIOD_NS) / 1e9)
+    assert not rows["flags"][21] & FLAG_LATE
+    assert rows["lateness_ms"][21] == 0
+    assert rows["t_start_s"][21] == pytest.approx(round(22 * PERIOD_NS) / 1e9)
+    # no bunching: every gap is at least one period; the skipped slot shows as one 2T gap
+    gaps_ms = np.diff(rows["t_start_s"]) * 1e3
+    assert gaps_ms.min() >= period_ms - 1e-6
+    assert np.count_nonzero(gaps_ms > 1.5 * period_ms) == 1
+    assert rows["t_start_s"][39] == pytest.approx(round(40 * PERIOD_NS) / 1e9)
     assert result.timing["overruns"] == 1
-    assert result.timing["late_ticks"] == 1
-    assert result.timing["lateness_max_ms"] == pytest.approx(20 - PERIOD_NS / 1e6, abs=1e-6)
+    assert result.timing["skipped_slots"] == 1
+    assert result.timing["late_ticks"] == 0
+
+
+def test_a_late_start_is_flagged() -> None:
+    class LateWake(VirtualClock):
+        def sleep_until(self, deadline_ns: int) -> None:
+            late = 3_000_000 if deadline_ns == round(5 * PERIOD_NS) else 0  # wakes 3 ms late
+            super().sleep_until(deadline_ns + late)
+
+    clock = LateWake()
+    result, rows, _ = execute(create_rig("fake"), clock, plan_for(np.full((10, 3), 0.5)))
+    assert rows["flags"][5] & FLAG_LATE
+    assert rows["lateness_ms"][5] == pytest.approx(3.0)
+    assert rows["lateness_ms"][6] == 0
+    assert result.timing["late_ticks"] == 1 and result.timing["overruns"] == 0
 
 
 def test_settle_phase_runs_before_the_sequence_unlogged() -> None:
