@@ -12,24 +12,17 @@ which calls `run()`.
 
 from __future__ import annotations
 
-import json
-import signal
 import statistics
-import subprocess
-import sys
 import tempfile
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import msgpack
 import numpy as np
 
-from protocol.keys import DAEMON_KEY, HOST_KEY, allow_host, init_keys
+from bench.common import row, time_calls
+from host_learner.local_daemon import KeySet, LocalDaemon
 from protocol.messages import Envelope, decode_envelope
-from protocol.transport import Client, ClientKeys
 
 ROWS, COLS = 23_400, 10  # a 5-minute babble at 78 Hz, ten columns
 CODEC_REPEATS = 30
@@ -37,20 +30,6 @@ LIST_REPEATS = 30
 WARMUP_REQUESTS = 30
 REQUESTS = 300
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _row(case: str, times: list[float], **extra: Any) -> dict[str, Any]:
-    return {"bench": "protocol", "case": case, "median_s": statistics.median(times),
-            "min_s": min(times), "max_s": max(times), "n": len(times), **extra}
-
-
-def _time(fn: Callable[[], object], repeats: int) -> list[float]:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return times
 
 
 def bench_codec() -> list[dict[str, Any]]:
@@ -72,69 +51,38 @@ def bench_codec() -> list[dict[str, Any]]:
 
     with_codec()
     with_lists()
-    codec_times = _time(with_codec, CODEC_REPEATS)
-    list_times = _time(with_lists, LIST_REPEATS)
-    pack_only = statistics.median(_time(msgpack_only, LIST_REPEATS))
+    codec_times = time_calls(with_codec, CODEC_REPEATS)
+    list_times = time_calls(with_lists, LIST_REPEATS)
+    pack_only = statistics.median(time_calls(msgpack_only, LIST_REPEATS))
     ratio = statistics.median(list_times) / statistics.median(codec_times)
     return [
-        _row("codec_array_23400x10_f8", codec_times, bytes=len(env.encode()),
+        row("protocol", "codec_array_23400x10_f8", codec_times, bytes=len(env.encode()),
              lists_over_codec=round(ratio, 1)),
-        _row("msgpack_nested_lists_23400x10", list_times,
+        row("protocol", "msgpack_nested_lists_23400x10", list_times,
              bytes=len(msgpack.packb({"log": as_lists})), msgpack_only_median_s=pack_only),
     ]
 
 
-@contextmanager
-def _daemon(tmp: Path, keys_dir: Path | None) -> Iterator[str]:
-    """`g2p-pi serve` on a free loopback port (fake rig, virtual clock); yields its endpoint."""
-    tag = "curve" if keys_dir else "plain"
-    ready = tmp / f"ready-{tag}.json"
-    cmd = [sys.executable, "-m", "pi_controller.cli", "serve", "--rig", "fake", "--clock", "virtual",
-           "--bind", "tcp://127.0.0.1:0", "--telemetry-bind", "tcp://127.0.0.1:0",
-           "--journal", str(tmp / f"journal-{tag}"), "--ready-file", str(ready)]
-    if keys_dir is not None:
-        cmd += ["--keys", str(keys_dir)]
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 30
-        while not ready.exists():
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the {tag} daemon did not start (exit {proc.poll()})")
-            time.sleep(0.02)
-        yield json.loads(ready.read_text())["endpoint"]
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
-def _latencies(endpoint: str, keys: ClientKeys | None) -> list[float]:
-    with Client(endpoint, keys, timeout_s=10) as client:
-        for _ in range(WARMUP_REQUESTS):
-            client.request("status")
-        return _time(lambda: client.request("status"), REQUESTS)
+def _latencies(daemon: LocalDaemon) -> list[float]:
+    client = daemon.client(timeout_s=10)
+    for _ in range(WARMUP_REQUESTS):
+        client.request("status")
+    return time_calls(lambda: client.request("status"), REQUESTS)
 
 
 def bench_roundtrip() -> list[dict[str, Any]]:
     with tempfile.TemporaryDirectory(prefix="bench-protocol-") as name:
         tmp = Path(name)
-        daemon_dir, host_dir = tmp / "daemon-keys", tmp / "host-keys"
-        init_keys(daemon_dir, DAEMON_KEY)
-        init_keys(host_dir, HOST_KEY)
-        allow_host(daemon_dir, host_dir / f"{HOST_KEY}.key")
-        keys = ClientKeys.load(host_dir, daemon_dir / f"{DAEMON_KEY}.key")
-        with _daemon(tmp, daemon_dir) as endpoint:
-            curve = _latencies(endpoint, keys)
-        with _daemon(tmp, None) as endpoint:
-            plain = _latencies(endpoint, None)
+        keys = KeySet.create(tmp / "keys")
+        with LocalDaemon.start(tmp / "curve", keys, rig="fake") as daemon:
+            curve = _latencies(daemon)
+        with LocalDaemon.start(tmp / "plain", None, rig="fake") as daemon:
+            plain = _latencies(daemon)
     ratio = statistics.median(curve) / statistics.median(plain)
     return [
-        _row("roundtrip_status_curve", curve, p99_s=float(np.percentile(curve, 99)),
-             curve_over_plain=round(ratio, 2)),
-        _row("roundtrip_status_plain", plain, p99_s=float(np.percentile(plain, 99))),
+        row("protocol", "roundtrip_status_curve", curve, p99_s=float(np.percentile(curve, 99)),
+            curve_over_plain=round(ratio, 2)),
+        row("protocol", "roundtrip_status_plain", plain, p99_s=float(np.percentile(plain, 99))),
     ]
 
 
@@ -144,5 +92,5 @@ def run() -> list[dict[str, Any]]:
 
 
 if __name__ == "__main__":
-    for row in run():
-        print(row)
+    for line in run():
+        print(line)

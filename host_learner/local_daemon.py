@@ -51,13 +51,13 @@ class LocalDaemon:
     proc: subprocess.Popen[bytes]
     endpoint: str
     telemetry_endpoint: str
-    keys: KeySet
+    keys: KeySet | None  #: None: a plain (no CURVE) daemon on loopback
     journal: Path
     stderr_path: Path
     clients: list[Client] = field(default_factory=list)
 
     @classmethod
-    def start(cls, workdir: Path, keys: KeySet, *, rig: str = "sim", clock: str = "virtual",
+    def start(cls, workdir: Path, keys: KeySet | None, *, rig: str = "sim", clock: str = "virtual",
               journal: Path | None = None, config: Path | None = None,
               extra: Sequence[str] = (), ready_timeout_s: float = 60.0) -> LocalDaemon:
         """Launch the daemon and wait until its ready file appears."""
@@ -68,8 +68,9 @@ class LocalDaemon:
         stderr_path = workdir / f"daemon-{tag}.log"
         cmd = [sys.executable, "-m", "pi_controller.cli", "serve", "--rig", rig, "--clock", clock,
                "--bind", "tcp://127.0.0.1:0", "--telemetry-bind", "tcp://127.0.0.1:0",
-               "--journal", str(journal), "--keys", str(keys.daemon_dir),
-               "--ready-file", str(ready)]
+               "--journal", str(journal), "--ready-file", str(ready)]
+        if keys is not None:
+            cmd += ["--keys", str(keys.daemon_dir)]
         if config is not None:
             cmd += ["--config", str(config)]
         cmd += list(extra)
@@ -91,7 +92,8 @@ class LocalDaemon:
 
     def client(self, timeout_s: float = 10.0) -> Client:
         """A CURVE client, closed by `stop()` (a garbage-collected zmq context can block)."""
-        client = Client(self.endpoint, self.keys.client_keys(), timeout_s=timeout_s)
+        keys = self.keys.client_keys() if self.keys is not None else None
+        client = Client(self.endpoint, keys, timeout_s=timeout_s)
         self.clients.append(client)
         return client
 
