@@ -209,3 +209,37 @@ def test_refusing_daemon_fails_within_seconds(sim: LocalDaemon, tmp_path: Path) 
     assert out.returncode == 1
     assert sim.endpoint in out.stderr and "refused this host's key" in out.stderr
     assert time.monotonic() - t0 < 10
+
+
+def _children(pid: int) -> list[int]:
+    """Pids whose parent is `pid` (from /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_demo_stops_its_daemon_when_interrupted(tmp_path: Path, sig: int) -> None:
+    demo = subprocess.Popen(g2p("demo", "--session", str(tmp_path / "demo-int"), "--babble-s", "300",
+                                "--quiet"), cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    daemons: list[int] = []
+
+    def daemon_started() -> bool:
+        daemons[:] = [p for p in _children(demo.pid)
+                      if b"pi_controller.cli" in Path(f"/proc/{p}/cmdline").read_bytes()]
+        return bool(daemons) and (tmp_path / "demo-int" / "session.json").exists()
+
+    _wait_for(daemon_started, timeout_s=60, poll_s=0.05)
+    demo.send_signal(sig)
+    _, err = demo.communicate(timeout=60)
+    assert demo.returncode != 0
+    assert not Path(f"/proc/{daemons[0]}").exists() or \
+        Path(f"/proc/{daemons[0]}/stat").read_text().split()[2] == "Z"
