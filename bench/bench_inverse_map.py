@@ -1,121 +1,126 @@
 """Benchmark: inverse-map training (Levenberg–Marquardt) against scikit-learn's MLPRegressor.
 
-The babbling set is SYNTHETIC, from a small deterministic plant defined here (no
-simulator was available when this was written; the lead will switch it to the simulated
-rig): two hinge joints driven by three pull-only tendons through a posture-dependent
-2 × 3 moment-arm matrix with the paper's routing signs — M0 (hip −, knee +), M1 (hip +),
-M2 (hip −, knee −) — with a first-order activation filter, damping, springs, gravity-like
-terms, stiff joint limits and 12-bit angle encoders. It is fed 30,000 ticks (6.4 min) of
-the paper's babbling (DESIGN §7) at 78 Hz, and the kinematics are taken exactly as for a
-run log (5-point derivatives).
+Data: 30,000 ticks (≈ 385 s) of the paper's babbling (`host_learner.babble`, seeded) run
+through the simulated rig (`SimRig`, `air` scene) in-process, the way the daemon's loop
+drives a rig (read, then drive the tick's activation); the log columns are built as the
+daemon writes them (t_start_s = tick / 78 Hz, hip_deg, knee_deg, act_m0..2 = the applied,
+i.e. clipped, activations) and the kinematics taken with
+`host_learner.dataset.kinematics_and_activations_from_log`, exactly as for a real run log.
+The simulated log is cached in the temp directory, keyed by everything it depends on
+(babble and rig seeds, length, rate, scene, SimParams, MuJoCo version), so repeated runs
+do not re-simulate.
 
-Rows (each timed REPEATS times, one seed per repeat, medians reported):
-  lm_fit_30k            our InverseMap.fit with the paper's settings (MapConfig defaults);
+Rows (timed cases run side by side: for each seed our fits and the peer in turn, so load
+on the shared machine hits all of them alike; medians over the seeds):
+  lm_fit_30k            our InverseMap.fit, MapConfig defaults (the paper's LM settings;
+                        JᵀJ from MapConfig.curvature_samples training samples per epoch);
+  lm_fit_30k_exact      the same with curvature_samples=None (JᵀJ from every training
+                        sample, plain LM), for context;
   sklearn_mlp_default   MLPRegressor(hidden_layer_sizes=15, activation="logistic",
                         random_state=0), other settings default, fitted on the same
                         training split and scored on the same test split;
   lm_fit_to_peer_level  our fit stopped at the first epoch whose validation MSE is below
-                        the peer's test MSE (context: what LM needs to match the peer);
-  lm_refine_31.6k       one warm-started refinement on the babbling set plus one
-                        1,600-sample attempt (20 cycles), nothing dropped.
+                        the peer's test MSE (what LM needs to match the peer);
+  lm_refine_31.6k       one warm-started refinement of the seed-0 map on the babbling set
+                        plus one 1,600-sample attempt (20 cycles) driven on the simulated
+                        rig through that map, nothing dropped;
+  lm_epochs_2_threads   a fixed 15-epoch budget at torch_threads 2 against 1 (ms/epoch),
+                        and whether 2 threads reproduce bit for bit.
 Run directly (`python -m bench.bench_inverse_map`) or through the project's bench runner.
 """
 
 from __future__ import annotations
 
 import copy
-import math
+import dataclasses
+import hashlib
+import json
+import os
+import platform
 import statistics
+import tempfile
 import time
 import warnings
+from pathlib import Path
 
+import mujoco
 import numpy as np
+import torch
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 from threadpoolctl import threadpool_info
 
-from host_learner.dataset import Accumulator
+from host_learner.babble import babble_sequence
+from host_learner.dataset import Accumulator, kinematics_and_activations_from_log
 from host_learner.inverse_map import InverseMap, MapConfig, TrainingRecord, split_indices
-from host_learner.kinematics import joint_kinematics
 from host_learner.trajectory import JointRange, attempt_activations
+from pi_controller.config import RunLimits
+from protocol.columns import APPLIED
+from sim_bridge.sim_rig import SimRig
 
 RATE_HZ = 78.0
 N_BABBLE = 30_000
+BABBLE_SEED = 0
+RIG_SEED = 0
+SCENE = "air"
+ACTIVATION_BAND = (RunLimits.activation_min, RunLimits.activation_max)  #: the daemon's clamp
+BABBLE_RUN_ID = "bench-babble"  #: names the rig's noise stream
 SEEDS = (0, 1, 2)
-REPEATS = len(SEEDS)
 ATTEMPT_FEATURES = np.array([0.9, 0.5, 0.7, 1.0, 0.3, 0.6, 0.8, 0.4, 0.7, 0.5])
-
-# --- the synthetic plant (SI units inside, degrees out) ---------------------------------
-MIN_ACTIVATION = 0.15  #: babbling floor (the paper's minimum tension)
-SUBSTEPS = 13  #: physics steps per 78 Hz tick, ≈ 0.99 ms each
-TENDON_FORCE_N = 12.0  #: tendon tension at activation 1
-ACTIVATION_TAU_S = 0.03  #: first-order activation-to-tension filter
-MOMENT_ARM_M = (0.015, 0.012)  #: nominal moment arms at hip and knee
-ROUTING = ((-1.0, 1.0, -1.0), (1.0, 0.0, -1.0))  #: moment-arm signs, rows hip/knee, columns M0..M2
-INERTIA_KG_M2 = ((0.020, 0.006), (0.006, 0.008))  #: constant mass matrix
-DAMPING_NMS = (0.06, 0.04)
-STIFFNESS_NM = (0.25, 0.20)  #: passive springs towards 0 rad
-GRAVITY_NM = (0.12, 0.05)  #: amplitude of the sin(q1), sin(q1 + q2) torques
-LIMIT_RAD = (math.radians(55.0), math.radians(65.0))
-LIMIT_STIFFNESS_NM, LIMIT_DAMPING_NMS = 30.0, 0.5
-ENCODER_LSB_DEG = 360.0 / 4096
+THREAD_PROBE_EPOCHS = 15
+CACHE_FORMAT = 1  #: bump when the recorded log's meaning changes
 
 
-def babble(n_ticks: int, seed: int) -> np.ndarray:
-    """The paper's babbling (n_ticks × 3): per motor, each tick jumps with probability
-    1/RATE_HZ to a value uniform in [0.15, 1], else holds."""
-    rng = np.random.default_rng(seed)
-    jumps = rng.random((n_ticks, 3)) < 1.0 / RATE_HZ
-    jumps[0] = True
-    values = rng.uniform(MIN_ACTIVATION, 1.0, size=(n_ticks, 3))
-    last_jump = np.maximum.accumulate(np.where(jumps, np.arange(n_ticks)[:, None], 0), axis=0)
-    return np.take_along_axis(values, last_jump, axis=0)
+# --- data from the simulated rig --------------------------------------------------------
 
 
-def simulate_leg(activations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Hip and knee angles (degrees, 12-bit quantised) at the end of each 78 Hz tick of
-    activations (N × 3, held over the tick), starting at rest at 0 rad."""
-    dt = 1.0 / RATE_HZ / SUBSTEPS
-    (m11, m12), (_, m22) = INERTIA_KG_M2
-    det = m11 * m22 - m12 * m12
-    inv11, inv12, inv22 = m22 / det, -m12 / det, m11 / det
-    (s10, s11, s12), (s20, _, s22) = ROUTING
-    filter_gain = dt / ACTIVATION_TAU_S
-    q1 = q2 = v1 = v2 = 0.0
-    u0, u1, u2 = (float(a) for a in activations[0])
-    angles = np.empty((len(activations), 2))
-    for tick, (a0, a1, a2) in enumerate(activations.tolist()):
-        for _ in range(SUBSTEPS):
-            u0 += filter_gain * (a0 - u0)
-            u1 += filter_gain * (a1 - u1)
-            u2 += filter_gain * (a2 - u2)
-            f1 = TENDON_FORCE_N * MOMENT_ARM_M[0] * (1 + 0.3 * math.cos(q1))
-            f2 = TENDON_FORCE_N * MOMENT_ARM_M[1] * (1 + 0.3 * math.cos(q2))
-            t1 = f1 * (s10 * u0 + s11 * u1 + s12 * u2) - DAMPING_NMS[0] * v1 - STIFFNESS_NM[0] * q1
-            t2 = f2 * (s20 * u0 + s22 * u2) - DAMPING_NMS[1] * v2 - STIFFNESS_NM[1] * q2
-            t1 += -GRAVITY_NM[0] * math.sin(q1) + _limit_torque(q1, v1, LIMIT_RAD[0])
-            t2 += -GRAVITY_NM[1] * math.sin(q1 + q2) + _limit_torque(q2, v2, LIMIT_RAD[1])
-            v1 += dt * (inv11 * t1 + inv12 * t2)
-            v2 += dt * (inv12 * t1 + inv22 * t2)
-            q1 += dt * v1
-            q2 += dt * v2
-        angles[tick] = q1, q2
-    quantised = np.round(np.degrees(angles) / ENCODER_LSB_DEG) * ENCODER_LSB_DEG
-    return quantised[:, 0], quantised[:, 1]
+def record_on_sim(rig: SimRig, requested: np.ndarray, run_id: str) -> dict[str, np.ndarray]:
+    """Run `requested` activations (N × 3) on the rig as the daemon's loop does and return
+    the log columns the learner reads (t_start_s, hip_deg, knee_deg, act_m0..2)."""
+    applied = np.clip(requested, *ACTIVATION_BAND)
+    hip, knee = np.empty(len(applied)), np.empty(len(applied))
+    rig.begin_run(run_id, applied, {"scene": SCENE}, RATE_HZ)
+    for tick, row in enumerate(applied):
+        sample = rig.read()
+        hip[tick], knee[tick] = sample.hip_deg, sample.knee_deg
+        rig.drive(row)
+    rig.idle(ACTIVATION_BAND[0])
+    rig.end_run()
+    columns = {"t_start_s": np.arange(len(applied)) / RATE_HZ, "hip_deg": hip, "knee_deg": knee}
+    columns.update({name: applied[:, m] for m, name in enumerate(APPLIED)})
+    return columns
 
 
-def _limit_torque(q: float, v: float, limit: float) -> float:
-    """Stiff, damped one-sided spring beyond ±limit rad (N m)."""
-    if -limit <= q <= limit:
-        return 0.0
-    excess = q - math.copysign(limit, q)
-    return -LIMIT_STIFFNESS_NM * excess - LIMIT_DAMPING_NMS * v
+def _cache_path(rig: SimRig) -> Path:
+    key = {
+        "format": CACHE_FORMAT,
+        "n_ticks": N_BABBLE,
+        "babble_seed": BABBLE_SEED,
+        "rig_seed": RIG_SEED,
+        "run_id": BABBLE_RUN_ID,
+        "rate_hz": RATE_HZ,
+        "scene": SCENE,
+        "band": ACTIVATION_BAND,
+        "params": dataclasses.asdict(rig.params),
+        "mujoco": mujoco.__version__,
+    }
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return Path(tempfile.gettempdir()) / f"g2p-bench-inverse-map-{digest}.npz"
 
 
-def leg_data(activations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(kinematics N×6, activations N×3) of the synthetic leg driven by `activations`."""
-    hip_deg, knee_deg = simulate_leg(activations)
-    return joint_kinematics(hip_deg, knee_deg, RATE_HZ), activations
+def babble_log(rig: SimRig) -> tuple[dict[str, np.ndarray], bool]:
+    """(log columns of the 30,000-tick babble on the simulated rig, whether it was cached)."""
+    path = _cache_path(rig)
+    if path.is_file():
+        with np.load(path) as archive:
+            return {name: archive[name] for name in archive.files}, True
+    rng = np.random.default_rng(BABBLE_SEED)
+    babble = babble_sequence(rng, duration_s=N_BABBLE / RATE_HZ, rate_hz=RATE_HZ)
+    columns = record_on_sim(rig, babble, BABBLE_RUN_ID)
+    partial = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+    np.savez(partial, **columns)
+    partial.replace(path)  # atomic: a concurrent run never reads a half-written file
+    return columns, False
 
 
 # --- the contenders ---------------------------------------------------------------------
@@ -155,56 +160,124 @@ def row(case: str, times: list[float], **extra: object) -> dict:
     }
 
 
+def refinement_data(
+    inverse_map: InverseMap, kin: np.ndarray, act: np.ndarray, rig: SimRig
+) -> tuple[np.ndarray, np.ndarray]:
+    """The babbling set plus one attempt driven on the simulated rig through the map
+    (requested activations clamped into the tension band, as the daemon applies them)."""
+    joint_range = JointRange.from_angles(kin[:, 0], kin[:, 3])
+    requested = attempt_activations(ATTEMPT_FEATURES, inverse_map, joint_range, RATE_HZ)
+    attempt = kinematics_and_activations_from_log(record_on_sim(rig, requested, "bench-attempt"), RATE_HZ)
+    data = Accumulator(drop_fraction=0.0)
+    data.add_babble(kin, act)
+    data.add_attempt(*attempt)
+    return data.kinematics, data.activations
+
+
 def time_refinement(
     inverse_map: InverseMap, kin: np.ndarray, act: np.ndarray
 ) -> tuple[float, TrainingRecord]:
-    """(wall s, record) of one warm-started refinement of a copy of `inverse_map` on the
-    babbling set plus one attempt of the synthetic leg driven through the map (its
-    activations clamped into the tension band, as the daemon applies them)."""
-    joint_range = JointRange.from_angles(kin[:, 0], kin[:, 3])
-    requested = attempt_activations(ATTEMPT_FEATURES, inverse_map, joint_range, RATE_HZ)
-    attempt = np.clip(requested, MIN_ACTIVATION, 1.0)
-    data = Accumulator(drop_fraction=0.0)
-    data.add_babble(kin, act)
-    data.add_attempt(*leg_data(attempt))
+    """(wall s, record) of one warm-started refinement of a copy of `inverse_map`."""
     warm = copy.deepcopy(inverse_map)
     start = time.perf_counter()
-    record = warm.refine(data.kinematics, data.activations, seed=0)
+    record = warm.refine(kin, act, seed=0)
     return time.perf_counter() - start, record
 
 
+def thread_probe(kin: np.ndarray, act: np.ndarray) -> dict[str, object]:
+    """ms/epoch over THREAD_PROBE_EPOCHS epochs at 1 and 2 torch threads (alternating, three
+    times each) and whether the weights agree bit for bit between repeats and counts."""
+    times: dict[int, list[float]] = {1: [], 2: []}
+    weights: dict[int, list[torch.Tensor]] = {1: [], 2: []}
+    for _ in range(3):
+        for threads in times:
+            config = MapConfig(
+                max_epochs=THREAD_PROBE_EPOCHS, max_fail=THREAD_PROBE_EPOCHS, torch_threads=threads
+            )
+            fitted, record, wall = fit_ours(kin, act, 0, config)
+            times[threads].append(1e3 * wall / max(record.epochs, 1))
+            weights[threads].append(torch.cat([fitted.w1.flatten(), fitted.w2.flatten()]))
+    return {
+        "times_s": [t / 1e3 * THREAD_PROBE_EPOCHS for t in times[2]],
+        "ms_per_epoch_1_thread": statistics.median(times[1]),
+        "ms_per_epoch_2_threads": statistics.median(times[2]),
+        "reproducible_at_2_threads": all(torch.equal(w, weights[2][0]) for w in weights[2]),
+        "same_weights_as_1_thread": torch.equal(weights[1][0], weights[2][0]),
+    }
+
+
+def machine_note(load_start: tuple[float, float, float]) -> dict[str, object]:
+    """Where and under what load the numbers were taken."""
+    blas = [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+    return {
+        "cpus": os.cpu_count(),
+        "processor": platform.processor() or platform.machine(),
+        "load_avg_1min_start": round(load_start[0], 2),
+        "load_avg_1min_end": round(os.getloadavg()[0], 2),
+        "sklearn_blas_threads": blas[0] if blas else None,
+        "torch": torch.__version__,
+    }
+
+
 def run() -> list[dict]:
-    """The four rows described in the module docstring."""
-    kin, act = leg_data(babble(N_BABBLE, seed=0))
+    """The rows described in the module docstring."""
+    load_start = os.getloadavg()
+    rig = SimRig.from_config({"scene": SCENE}, seed=RIG_SEED)
+    log, cached = babble_log(rig)
+    kin, act = kinematics_and_activations_from_log(log, RATE_HZ)
     config = MapConfig()
-    fits = [fit_ours(kin, act, seed, config) for seed in SEEDS]
-    peers = [fit_peer(kin, act, seed) for seed in SEEDS]
-    ours_s = [wall for _, _, wall in fits]
+    exact = dataclasses.replace(config, curvature_samples=None)
+
+    fits, exact_fits, peers = [], [], []
+    for seed in SEEDS:
+        fits.append(fit_ours(kin, act, seed, config))
+        exact_fits.append(fit_ours(kin, act, seed, exact))
+        peers.append(fit_peer(kin, act, seed))
     peer_s = [wall for wall, _, _ in peers]
-    ours_mse = statistics.median(record.test_mse for _, record, _ in fits)
     peer_mse = statistics.median(mse for _, _, mse in peers)
 
     to_peer = []
     for seed, (_, record, _), (_, _, mse) in zip(SEEDS, fits, peers, strict=True):
         epoch = next((e for e, v in enumerate(record.val_mse_per_epoch) if v < mse), record.epochs)
-        to_peer.append(fit_ours(kin, act, seed, MapConfig(max_epochs=epoch)))
-    refinements = [time_refinement(fits[0][0], kin, act) for _ in range(REPEATS)]
+        to_peer.append(fit_ours(kin, act, seed, dataclasses.replace(config, max_epochs=epoch)))
 
-    blas_threads = [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+    refine_kin, refine_act = refinement_data(fits[0][0], kin, act, rig)
+    rig.close()
+    refinements = [time_refinement(fits[0][0], refine_kin, refine_act) for _ in SEEDS]
+    probe = thread_probe(kin, act)
+    note = machine_note(load_start)
+
+    def lm_row(case: str, results: list[tuple[InverseMap, TrainingRecord, float]], **extra: object) -> dict:
+        times = [wall for _, _, wall in results]
+        records = [record for _, record, _ in results]
+        mse = statistics.median(record.test_mse for record in records)
+        ratio = statistics.median(times) / statistics.median(peer_s)
+        return row(
+            case,
+            times,
+            epochs=statistics.median(record.epochs for record in records),
+            test_mse=mse,
+            ratio=ratio,
+            floor_met=mse < peer_mse and ratio < 1,
+            per_seed_epochs=[record.epochs for record in records],
+            per_seed_test_mse=[record.test_mse for record in records],
+            per_seed_s=times,
+            ms_per_epoch=statistics.median(
+                1e3 * wall / max(record.epochs, 1) for record, wall in zip(records, times, strict=True)
+            ),
+            torch_threads=records[0].torch_threads,
+            curvature_samples=records[0].curvature_samples,
+            **extra,
+        )
+
     return [
-        row(
+        lm_row(
             "lm_fit_30k",
-            ours_s,
-            epochs=statistics.median(record.epochs for _, record, _ in fits),
-            test_mse=ours_mse,
-            per_seed_epochs=[record.epochs for _, record, _ in fits],
-            per_seed_test_mse=[record.test_mse for _, record, _ in fits],
-            per_seed_s=ours_s,
-            torch_threads=config.torch_threads,
-            speedup_vs_peer=statistics.median(peer_s) / statistics.median(ours_s),
-            floor_met=ours_mse < peer_mse and statistics.median(ours_s) < statistics.median(peer_s),
-            data="synthetic plant (bench_inverse_map.simulate_leg), 30,000 ticks",
+            fits,
+            data=f"SimRig {SCENE} scene, {N_BABBLE} ticks of babbling, {'cached' if cached else 'simulated'}",
+            machine=note,
         ),
+        lm_row("lm_fit_30k_exact", exact_fits),
         row(
             "sklearn_mlp_default",
             peer_s,
@@ -212,15 +285,10 @@ def run() -> list[dict]:
             test_mse=peer_mse,
             per_seed_epochs=[n_iter for _, n_iter, _ in peers],
             per_seed_test_mse=[mse for _, _, mse in peers],
-            blas_threads=blas_threads[0] if blas_threads else None,
+            per_seed_s=peer_s,
+            blas_threads=note["sklearn_blas_threads"],
         ),
-        row(
-            "lm_fit_to_peer_level",
-            [wall for _, _, wall in to_peer],
-            epochs=statistics.median(record.epochs for _, record, _ in to_peer),
-            test_mse=statistics.median(record.test_mse for _, record, _ in to_peer),
-            per_seed_epochs=[record.epochs for _, record, _ in to_peer],
-        ),
+        lm_row("lm_fit_to_peer_level", to_peer),
         row(
             "lm_refine_31.6k",
             [wall for wall, _ in refinements],
@@ -228,6 +296,15 @@ def run() -> list[dict]:
             test_mse=refinements[0][1].test_mse,
             n_samples=refinements[0][1].n_samples,
             drop_fraction=0.0,
+            torch_threads=refinements[0][1].torch_threads,
+            curvature_samples=refinements[0][1].curvature_samples,
+        ),
+        row(
+            "lm_epochs_2_threads",
+            probe.pop("times_s"),
+            epochs=THREAD_PROBE_EPOCHS,
+            torch_threads=2,
+            **probe,
         ),
     ]
 

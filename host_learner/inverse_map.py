@@ -23,13 +23,22 @@ so JᵀJ splits into three blocks, each a sum over samples of small outer produc
     layer 2 × layer 2:  block-diagonal, Σ_n s_j² h̃ h̃ᵀ per output j,
 
 each computed as one matrix product over the samples of a chunk (about 20 kflop per
-sample instead of about 140 kflop for JᵀJ from an explicit J).
+sample instead of about 140 kflop for JᵀJ from an explicit J); the symmetric pair
+products are formed by slicing, not by index gathers.
+
+An epoch reuses the hidden and output layers of the step it accepted (for Jᵀe and JᵀJ)
+and writes each trial step's layers into the arrays of a state no longer needed. By
+default JᵀJ comes from a seeded block of `MapConfig.curvature_samples` training samples
+per epoch, scaled to the whole split; the gradient Jᵀe and every accept/reject test use
+the whole training split (see that field). What remains per epoch on one core is mostly
+the tanh of the hidden layer over the training split, once per trial step.
 """
 
 from __future__ import annotations
 
 import importlib.metadata
 import json
+import math
 import pickle
 import platform
 import time
@@ -54,8 +63,10 @@ MIN_SAMPLES_PER_SPLIT = 3
 #: Floor of mu after successful steps, so that it never underflows to 0 (and ×mu_up can
 #: always raise it again).
 MU_MIN = 1e-20
-#: Samples per chunk when accumulating JᵀJ: bounds memory at a few MB whatever N is.
-CHUNK_SAMPLES = 1024
+#: Samples per chunk when accumulating JᵀJ and the layer-1 gradient: bounds memory at a few
+#: MB whatever N is and keeps the temporaries in cache.
+CHUNK_SAMPLES = 2048
+_ONE = torch.ones((), dtype=torch.float64)
 
 
 @dataclass(frozen=True)
@@ -83,7 +94,24 @@ class MapConfig:
     """Fractions of the samples drawn at random for training, validation and test."""
     torch_threads: int = 1
     """torch intra-op threads while training and predicting (restored afterwards); fixed so
-    that results reproduce bit for bit."""
+    that results reproduce bit for bit (at any fixed count; different counts differ in the
+    last bits). 1 by default: on the shared 2-core development machine, 2 threads made an
+    epoch 3 to 50 times slower whenever other jobs held a core (bench/bench_inverse_map.py)."""
+    curvature_samples: int | None = 512
+    """Training samples the Gauss–Newton matrix JᵀJ is built from each epoch; None: all of
+    them (plain Levenberg–Marquardt, which any value ≥ n_train also gives). Each epoch takes
+    the next block of this many columns of a permutation of the training split seeded by
+    the fit's seed (a new permutation after each pass) and scales their JᵀJ by
+    n_train / curvature_samples. The gradient Jᵀe, every accept/reject test and the
+    validation stay on the whole splits, so an accepted step always lowers the true
+    training error: the sampled JᵀJ + mu·I is positive definite, its step a descent
+    direction, and raising mu eventually finds a step that descends. On 21,000 training
+    samples an epoch takes about 5 ms on one core instead of 20–25 ms; on 30,000 samples of
+    simulated babbling, fits stopped after fewer epochs (median 104 against 182 over three
+    seeds) at a test MSE about 2 % above the full JᵀJ's and 19 % below scikit-learn's
+    MLPRegressor's (bench/bench_inverse_map.py). Of 384, 512, 768 and 1,024 samples, 512
+    and 768 needed the fewest epochs over ten seeds (medians 138, 102, 98, 124); larger
+    samples give slightly lower test MSE."""
 
     def __post_init__(self) -> None:
         checks = (
@@ -96,6 +124,10 @@ class MapConfig:
             (self.max_epochs >= 0, f"max_epochs must be ≥ 0, got {self.max_epochs}"),
             (self.max_fail >= 1, f"max_fail must be ≥ 1, got {self.max_fail}"),
             (self.torch_threads >= 1, f"torch_threads must be ≥ 1, got {self.torch_threads}"),
+            (
+                self.curvature_samples is None or self.curvature_samples >= 1,
+                f"curvature_samples must be ≥ 1 or None, got {self.curvature_samples}",
+            ),
             (
                 len(self.split) == 3 and all(f > 0 for f in self.split) and abs(sum(self.split) - 1) < 1e-9,
                 f"split must be three positive fractions summing to 1, got {self.split}",
@@ -137,8 +169,12 @@ class TrainingRecord:
     warm_start: bool
     """True for a refinement (started from the current weights)."""
     torch_threads: int
+    """torch intra-op threads the training ran with."""
     versions: dict[str, str] = field(default_factory=dict)
     """Library versions the training ran with."""
+    curvature_samples: int | None = None
+    """Training samples JᵀJ was built from each epoch (n_train: all of them, exact LM);
+    None in records written before MapConfig.curvature_samples existed."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
@@ -226,17 +262,17 @@ def split_indices(
     n: int, split: tuple[float, float, float], seed: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Seeded random train/validation/test index arrays over n samples."""
-    order = _split_rng(seed).permutation(n)
+    order = _rng(seed, SPLIT_STREAM).permutation(n)
     n_train, n_val, _ = split_sizes(n, split)
     return order[:n_train], order[n_train : n_train + n_val], order[n_train + n_val :]
 
 
-def _split_rng(seed: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
+#: Independent random streams drawn from one seed (children of SeedSequence(seed)).
+SPLIT_STREAM, INIT_STREAM, CURVATURE_STREAM = 0, 1, 2
 
 
-def _init_rng(seed: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[1])
+def _rng(seed: int, stream: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream,)))
 
 
 def _to_unit(values: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
@@ -292,22 +328,127 @@ def _unpack(theta: torch.Tensor, shape: NetShape) -> tuple[torch.Tensor, torch.T
     )
 
 
+def _layers(
+    theta: torch.Tensor,
+    inputs: torch.Tensor,
+    shape: NetShape,
+    out: tuple[torch.Tensor, torch.Tensor] | tuple[None, None] = (None, None),
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Hidden-layer outputs h (hidden × N) and network outputs y (n_out × N), written into
+    the arrays `out` when given."""
+    w1, w2 = _unpack(theta, shape)
+    hidden = torch.mm(w1, inputs, out=out[0]).tanh_()
+    return hidden, torch.addmm(w2[:, shape.hidden :], w2[:, : shape.hidden], hidden, out=out[1]).tanh_()
+
+
 def forward(theta: torch.Tensor, inputs: torch.Tensor, shape: NetShape) -> torch.Tensor:
     """Network output in scaled units, (n_out, N), for scaled inputs with a row of ones
     appended, (n_in + 1, N). Samples are columns throughout the training code."""
-    w1, w2 = _unpack(theta, shape)
-    return torch.tanh(w2 @ _augment(torch.tanh(w1 @ inputs)))
+    return _layers(theta, inputs, shape)[1]
 
 
 @lru_cache(maxsize=8)
 def _symmetric_pairs(n: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Upper-triangle index pairs (rows, cols) of an n × n matrix, and the n × n matrix
-    giving each (i, j) the number of its pair (symmetric)."""
+    """Upper-triangle index pairs (rows, cols) of an n × n matrix, numbered row by row, and
+    the n × n matrix giving each (i, j) the number of its pair (symmetric)."""
     rows, cols = torch.triu_indices(n, n)
     number = torch.empty(n, n, dtype=torch.long)
     number[rows, cols] = torch.arange(len(rows))
     number[cols, rows] = torch.arange(len(rows))
     return rows, cols, number
+
+
+@lru_cache(maxsize=8)
+def _layer1_block_index(n_hidden: int, n_aug: int) -> torch.Tensor:
+    """For each entry ((i, m), (i', m')) of the layer-1 block of JᵀJ, its position in the
+    flattened (hidden pairs × input pairs) accumulator."""
+    _, _, h_number = _symmetric_pairs(n_hidden)
+    a_rows, _, a_number = _symmetric_pairs(n_aug)
+    n1 = n_hidden * n_aug
+    return (h_number[:, None, :, None] * len(a_rows) + a_number[None, :, None, :]).reshape(n1, n1)
+
+
+def _pair_products(x: torch.Tensor) -> torch.Tensor:
+    """Rows x_i ⊙ x_j for i ≤ j, numbered as in `_symmetric_pairs` ((n(n+1)/2) × N); one
+    broadcast product per row i into slices of the result, faster than index gathers for
+    wide x."""
+    n = x.shape[0]
+    out = x.new_empty(n * (n + 1) // 2, x.shape[1])
+    row = 0
+    for i in range(n):
+        torch.mul(x[i : i + 1], x[i:], out=out[row : row + n - i])
+        row += n - i
+    return out
+
+
+def gauss_newton_matrix(
+    theta: torch.Tensor, inputs: torch.Tensor, hidden: torch.Tensor, output: torch.Tensor, shape: NetShape
+) -> torch.Tensor:
+    """JᵀJ (P × P) summed over the given samples, J = ∂output/∂theta, in closed form.
+
+    Args:
+        theta: flat parameters [W1 row-major, W2 row-major], P = shape.n_params.
+        inputs: scaled inputs with a row of ones appended, (n_in + 1, N).
+        hidden, output: the network's hidden and output layers at theta on these inputs,
+            (hidden, N) and (n_out, N), as `_layers` returns them.
+    """
+    n_hidden, n_out, n_aug = shape.hidden, shape.n_out, shape.n_in + 1
+    w2_core = _unpack(theta, shape)[1][:, :n_hidden]
+    h_rows, h_cols, _ = _symmetric_pairs(n_hidden)
+    a_rows, _, _ = _symmetric_pairs(n_aug)
+    w2_pairs = (w2_core[:, h_rows] * w2_core[:, h_cols]).T  # (hidden pairs, n_out)
+
+    g11 = theta.new_zeros(len(h_rows), len(a_rows))
+    g12 = theta.new_zeros(n_out * n_hidden, n_aug * (n_hidden + 1))
+    g22 = theta.new_zeros(n_out * (n_hidden + 1), n_hidden + 1)
+    for start in range(0, inputs.shape[1], CHUNK_SAMPLES):
+        a = inputs[:, start : start + CHUNK_SAMPLES]
+        h = hidden[:, start : start + CHUNK_SAMPLES]
+        y = output[:, start : start + CHUNK_SAMPLES]
+        n = a.shape[1]
+        h_aug = _augment(h)
+        s2 = torch.addcmul(_ONE, y, y, value=-1).square_()
+        g = torch.addcmul(_ONE, h, h, value=-1)
+
+        # layer 1 × layer 1, over symmetric pairs (i ≤ i') × (m ≤ m')
+        pairs_h = _pair_products(g).mul_(w2_pairs @ s2)
+        g11.addmm_(pairs_h, _pair_products(a).T)
+        # layer 1 × layer 2: Σ s_j² g_i ⊗ (a_m h̃_l), the factor W2[j, i] applied below
+        g12.addmm_((s2[:, None, :] * g[None]).view(-1, n), (a[:, None, :] * h_aug[None]).view(-1, n).T)
+        # layer 2 × layer 2, one block per output, all three in one product
+        g22.addmm_((s2[:, None, :] * h_aug[None]).view(-1, n), h_aug.T)
+
+    n1 = n_hidden * n_aug
+    block11 = g11.flatten()[_layer1_block_index(n_hidden, n_aug)]
+    block12 = (
+        (g12.view(n_out, n_hidden, n_aug, n_hidden + 1) * w2_core[:, :, None, None])
+        .permute(1, 2, 0, 3)
+        .reshape(n1, n_out * (n_hidden + 1))
+    )
+    block22 = torch.block_diag(*g22.view(n_out, n_hidden + 1, n_hidden + 1))
+    return torch.cat([torch.cat([block11, block12], dim=1), torch.cat([block12.T, block22], dim=1)], dim=0)
+
+
+def gradient(
+    theta: torch.Tensor,
+    inputs: torch.Tensor,
+    hidden: torch.Tensor,
+    output: torch.Tensor,
+    residual: torch.Tensor,
+    shape: NetShape,
+) -> torch.Tensor:
+    """Jᵀe (P) summed over the samples, e = target − output the residual (n_out, N); the
+    other arguments as for `gauss_newton_matrix`. Layer 1 goes chunk by chunk, so that its
+    hidden × chunk temporaries stay in cache."""
+    w2_core_t = _unpack(theta, shape)[1][:, : shape.hidden].T
+    e_s = residual * torch.addcmul(_ONE, output, output, value=-1)
+    grad1 = theta.new_zeros(shape.hidden, shape.n_in + 1)
+    for start in range(0, inputs.shape[1], CHUNK_SAMPLES):
+        h = hidden[:, start : start + CHUNK_SAMPLES]
+        back = (w2_core_t @ e_s[:, start : start + CHUNK_SAMPLES]).mul_(torch.addcmul(_ONE, h, h, value=-1))
+        grad1.addmm_(back, inputs[:, start : start + CHUNK_SAMPLES].T)
+    grad2 = torch.cat([e_s @ hidden.T, e_s.sum(dim=1, keepdim=True)], dim=1)
+    return torch.cat([grad1.flatten(), grad2.flatten()])
 
 
 def gauss_newton_terms(
@@ -320,52 +461,11 @@ def gauss_newton_terms(
         inputs: scaled inputs with a row of ones appended, (n_in + 1, N).
         target: scaled targets, (n_out, N).
     """
-    hidden, n_out, n_aug = shape.hidden, shape.n_out, shape.n_in + 1
-    w1, w2 = _unpack(theta, shape)
-    w2_core = w2[:, :hidden]
-    h_rows, h_cols, h_number = _symmetric_pairs(hidden)
-    a_rows, a_cols, a_number = _symmetric_pairs(n_aug)
-    w2_pairs = (w2_core[:, h_rows] * w2_core[:, h_cols]).T.contiguous()  # (hidden pairs, n_out)
-
-    g11 = theta.new_zeros(len(h_rows), len(a_rows))
-    g12 = theta.new_zeros(n_out * hidden, n_aug * (hidden + 1))
-    g22 = theta.new_zeros(n_out, hidden + 1, hidden + 1)
-    grad1 = theta.new_zeros(hidden, n_aug)
-    grad2 = theta.new_zeros(n_out, hidden + 1)
-    for start in range(0, inputs.shape[1], CHUNK_SAMPLES):
-        a = inputs[:, start : start + CHUNK_SAMPLES]
-        h = torch.tanh(w1 @ a)
-        h_aug = _augment(h)
-        y = torch.tanh(w2 @ h_aug)
-        s, g = 1 - y * y, 1 - h * h
-        s2 = s * s
-        e_s = (target[:, start : start + CHUNK_SAMPLES] - y) * s
-
-        # layer 1 × layer 1, over symmetric pairs (i ≤ i') × (m ≤ m')
-        pairs_h = (w2_pairs @ s2).mul_(g[h_rows]).mul_(g[h_cols])
-        g11 += pairs_h @ (a[a_rows] * a[a_cols]).T
-        # layer 1 × layer 2: Σ s_j² g_i ⊗ (a_m h̃_l), the factor W2[j, i] applied below
-        n = a.shape[1]
-        g12 += (s2[:, None, :] * g[None]).reshape(-1, n) @ (a[:, None, :] * h_aug[None]).reshape(-1, n).T
-        # layer 2 × layer 2, one block per output
-        for j in range(n_out):
-            weighted = h_aug * s[j]
-            g22[j] += weighted @ weighted.T
-        grad1 += ((w2_core.T @ e_s) * g) @ a.T
-        grad2 += e_s @ h_aug.T
-
-    n1 = hidden * n_aug
-    block11 = g11.flatten()[
-        (h_number[:, None, :, None] * len(a_rows) + a_number[None, :, None, :]).reshape(n1, n1)
-    ]
-    block12 = (
-        (g12.view(n_out, hidden, n_aug, hidden + 1) * w2_core[:, :, None, None])
-        .permute(1, 2, 0, 3)
-        .reshape(n1, n_out * (hidden + 1))
+    hidden, output = _layers(theta, inputs, shape)
+    return (
+        gauss_newton_matrix(theta, inputs, hidden, output, shape),
+        gradient(theta, inputs, hidden, output, target - output, shape),
     )
-    block22 = torch.block_diag(*g22)
-    jtj = torch.cat([torch.cat([block11, block12], dim=1), torch.cat([block12.T, block22], dim=1)], dim=0)
-    return jtj, torch.cat([grad1.flatten(), grad2.flatten()])
 
 
 # ---------------------------------------------------------------------------------------
@@ -380,6 +480,58 @@ class _Split:
     target: torch.Tensor
 
 
+class _State(NamedTuple):
+    """Parameters and the network's layers, residual and SSE on the training split there."""
+
+    theta: torch.Tensor
+    hidden: torch.Tensor
+    output: torch.Tensor
+    residual: torch.Tensor
+    sse: float
+
+
+def _evaluate(theta: torch.Tensor, train: _Split, shape: NetShape, into: _State | None = None) -> _State:
+    """The state at theta on the training split; its arrays are written into those of
+    `into` (a state no longer needed) when given, so that the training loop does not
+    allocate (and page in) new training-sized arrays at every trial step."""
+    hidden, output = _layers(theta, train.inputs, shape, (None, None) if into is None else into[1:3])
+    residual = torch.sub(train.target, output, out=None if into is None else into.residual)
+    return _State(theta, hidden, output, residual, float(torch.dot(residual.view(-1), residual.view(-1))))
+
+
+class _CurvatureSample:
+    """The training columns JᵀJ is built from, epoch by epoch (`MapConfig.curvature_samples`).
+
+    Consecutive blocks of `size` columns of a seeded permutation of the n training
+    samples, a fresh permutation whenever fewer than `size` remain: every sample enters the
+    estimate once per pass. With `size` None or ≥ n, every epoch uses all samples.
+    """
+
+    def __init__(self, n: int, size: int | None, rng: np.random.Generator) -> None:
+        self.n = n
+        self.size = n if size is None else min(size, n)
+        self._rng = rng
+        self._order = np.empty(0, dtype=np.int64)
+        self._next = self.n  # the first block draws the first permutation
+
+    def matrix(self, state: _State, inputs: torch.Tensor, shape: NetShape) -> torch.Tensor:
+        """JᵀJ at `state`: over all samples, or over this epoch's block scaled by n/size."""
+        if self.size == self.n:
+            return gauss_newton_matrix(state.theta, inputs, state.hidden, state.output, shape)
+        if self._next + self.size > self.n:
+            self._order, self._next = self._rng.permutation(self.n), 0
+        columns = torch.from_numpy(np.sort(self._order[self._next : self._next + self.size]))
+        self._next += self.size
+        jtj = gauss_newton_matrix(
+            state.theta,
+            inputs.index_select(1, columns),
+            state.hidden.index_select(1, columns),
+            state.output.index_select(1, columns),
+            shape,
+        )
+        return jtj.mul_(self.n / self.size)
+
+
 @dataclass
 class _Outcome:
     theta: torch.Tensor
@@ -391,30 +543,30 @@ class _Outcome:
 
 
 def _damped_step(
-    theta: torch.Tensor,
+    state: _State,
+    spare: _State,
     jtj: torch.Tensor,
     jte: torch.Tensor,
-    sse: float,
     mu: float,
     train: _Split,
     shape: NetShape,
     config: MapConfig,
-) -> tuple[torch.Tensor, torch.Tensor, float, float] | None:
+) -> tuple[_State, float] | None:
     """Solve (JᵀJ + mu·I) δ = Jᵀe, raising mu ×mu_up until theta + δ lowers the training
-    sum of squared errors below `sse`.
+    sum of squared errors below that of `state`.
 
-    Returns (new theta, its residual, its SSE, the mu that worked), or None when mu would
-    exceed mu_max first.
+    Returns (the state at theta + δ, the mu that worked), or None when mu would exceed
+    mu_max first. Candidates are evaluated into the arrays of `spare`.
     """
-    eye = torch.eye(len(theta), dtype=theta.dtype)
     while mu <= config.mu_max:
-        factor, info = torch.linalg.cholesky_ex(jtj + mu * eye)
+        damped = jtj.clone()
+        damped.diagonal().add_(mu)
+        factor, info = torch.linalg.cholesky_ex(damped)
         if int(info) == 0:  # not positive definite at this mu: treat as a failed step
-            candidate = theta + torch.cholesky_solve(jte[:, None], factor)[:, 0]
-            residual = train.target - forward(candidate, train.inputs, shape)
-            candidate_sse = float((residual * residual).sum())
-            if candidate_sse < sse:
-                return candidate, residual, candidate_sse, mu
+            delta = torch.cholesky_solve(jte[:, None], factor)[:, 0]
+            candidate = _evaluate(state.theta + delta, train, shape, into=spare)
+            if candidate.sse < state.sse:
+                return candidate, mu
         mu *= config.mu_up
     return None
 
@@ -426,35 +578,38 @@ def _levenberg_marquardt(
     shape: NetShape,
     config: MapConfig,
     unit_mse: Callable[[torch.Tensor], float],
+    curvature: _CurvatureSample,
 ) -> _Outcome:
     """Train from `theta`; return the best-validation weights and the per-epoch record.
 
     `unit_mse(residual)` converts a scaled residual (n_out × N) to an MSE in target units;
-    early stopping compares validation MSEs in those units.
+    early stopping compares validation MSEs in those units. The gradient and every
+    accept/reject test use the whole training split; `curvature` picks the samples of JᵀJ.
     """
     mu = config.mu
-    residual = train.target - forward(theta, train.inputs, shape)
-    sse = float((residual * residual).sum())
-    train_hist = [unit_mse(residual)]
+    state = _evaluate(theta, train, shape)
+    spare = _State(theta, *(torch.empty_like(array) for array in state[1:4]), sse=math.inf)
+    train_hist = [unit_mse(state.residual)]
     val_hist = [unit_mse(val.target - forward(theta, val.inputs, shape))]
     best_theta, best_epoch, fails = theta, 0, 0
     stop_reason, epoch = "max_epochs", 0
     while epoch < config.max_epochs:
-        jtj, jte = gauss_newton_terms(theta, train.inputs, train.target, shape)
+        jte = gradient(state.theta, train.inputs, state.hidden, state.output, state.residual, shape)
         if float(torch.linalg.vector_norm(jte)) < config.min_grad:
             stop_reason = "min_grad"
             break
-        step = _damped_step(theta, jtj, jte, sse, mu, train, shape, config)
+        jtj = curvature.matrix(state, train.inputs, shape)
+        step = _damped_step(state, spare, jtj, jte, mu, train, shape, config)
         if step is None:
             stop_reason = "mu_max"
             break
-        theta, residual, sse, mu = step
+        spare, (state, mu) = state, step
         mu = max(mu * config.mu_down, MU_MIN)
         epoch += 1
-        train_hist.append(unit_mse(residual))
-        val_hist.append(unit_mse(val.target - forward(theta, val.inputs, shape)))
+        train_hist.append(unit_mse(state.residual))
+        val_hist.append(unit_mse(val.target - forward(state.theta, val.inputs, shape)))
         if val_hist[-1] < val_hist[best_epoch]:
-            best_theta, best_epoch, fails = theta, epoch, 0
+            best_theta, best_epoch, fails = state.theta, epoch, 0
         else:
             fails += 1
             if fails >= config.max_fail:
@@ -526,7 +681,7 @@ class InverseMap:
         """
         config = config or MapConfig()
         kin, act = check_training_data(kin, act, config.split)
-        rng = _init_rng(seed)
+        rng = _rng(seed, INIT_STREAM)
         theta = np.concatenate(
             [
                 nguyen_widrow(config.hidden, kin.shape[1], rng).ravel(),
@@ -575,8 +730,11 @@ class InverseMap:
             def unit_mse(residual: torch.Tensor) -> float:
                 return float(((residual * half_range) ** 2).mean())
 
+            curvature = _CurvatureSample(
+                len(train_idx), self.config.curvature_samples, _rng(seed, CURVATURE_STREAM)
+            )
             outcome = _levenberg_marquardt(
-                self._theta, splits[0], splits[1], self.shape, self.config, unit_mse
+                self._theta, splits[0], splits[1], self.shape, self.config, unit_mse, curvature
             )
             self._theta = outcome.theta
             test = splits[2]
@@ -598,6 +756,7 @@ class InverseMap:
             seed=seed,
             warm_start=warm_start,
             torch_threads=self.config.torch_threads,
+            curvature_samples=curvature.size,
             versions=library_versions(),
         )
         self.history.append(record)

@@ -1,4 +1,5 @@
-"""The inverse map: Gauss–Newton terms, Levenberg–Marquardt, early stopping, persistence."""
+"""The inverse map: Gauss–Newton terms, Levenberg–Marquardt (exact and sampled JᵀJ), early
+stopping, determinism, persistence."""
 
 from __future__ import annotations
 
@@ -15,7 +16,11 @@ from host_learner.inverse_map import (
     InverseMap,
     MapConfig,
     NetShape,
+    _CurvatureSample,
+    _evaluate,
+    _Split,
     forward,
+    gauss_newton_matrix,
     gauss_newton_terms,
     min_samples,
     split_indices,
@@ -58,16 +63,23 @@ def mse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean((a - b) ** 2))
 
 
+def random_problem(n: int, shape: NetShape, seed: int = 0) -> tuple[torch.Tensor, _Split]:
+    """Random parameters and a random scaled training split of n samples."""
+    generator = torch.Generator().manual_seed(seed)
+    theta = torch.randn(shape.n_params, dtype=torch.float64, generator=generator)
+    inputs = torch.cat(
+        [torch.rand(shape.n_in, n, dtype=torch.float64, generator=generator) * 2 - 1, torch.ones(1, n)]
+    )
+    target = torch.rand(shape.n_out, n, dtype=torch.float64, generator=generator) * 2 - 1
+    return theta, _Split(inputs, target)
+
+
 @pytest.mark.parametrize("chunk", [16, 1024])
 def test_gauss_newton_terms_match_autograd(monkeypatch: pytest.MonkeyPatch, chunk: int) -> None:
     monkeypatch.setattr(inverse_map_module, "CHUNK_SAMPLES", chunk)
     shape = NetShape(6, 5, 3)
-    generator = torch.Generator().manual_seed(0)
-    theta = torch.randn(shape.n_params, dtype=torch.float64, generator=generator)
-    inputs = torch.cat(
-        [torch.rand(6, 70, dtype=torch.float64, generator=generator) * 2 - 1, torch.ones(1, 70)]
-    )
-    target = torch.rand(3, 70, dtype=torch.float64, generator=generator) * 2 - 1
+    theta, split = random_problem(70, shape)
+    inputs, target = split.inputs, split.target
     jacobian = torch.autograd.functional.jacobian(lambda p: forward(p, inputs, shape).T.flatten(), theta)
     residual = (target - forward(theta, inputs, shape)).T.flatten()
     jtj, jte = gauss_newton_terms(theta, inputs, target, shape)
@@ -75,10 +87,40 @@ def test_gauss_newton_terms_match_autograd(monkeypatch: pytest.MonkeyPatch, chun
     torch.testing.assert_close(jte, jacobian.T @ residual, rtol=1e-12, atol=1e-12)
 
 
+def test_sampled_curvature_averages_to_the_full_matrix_over_a_pass() -> None:
+    shape = NetShape(6, 4, 3)
+    theta, train = random_problem(60, shape)
+    state = _evaluate(theta, train, shape)
+    full = gauss_newton_matrix(theta, train.inputs, state.hidden, state.output, shape)
+    sampler = _CurvatureSample(60, 20, np.random.default_rng(1))
+    first_pass = [sampler.matrix(state, train.inputs, shape) for _ in range(3)]
+    # three disjoint blocks of 20, each scaled by 60/20: their mean is the full JᵀJ
+    torch.testing.assert_close(sum(first_pass) / 3, full, rtol=1e-12, atol=1e-12)
+    assert not torch.allclose(first_pass[0], full)
+    second_pass = sampler.matrix(state, train.inputs, shape)  # a new permutation
+    assert not any(torch.equal(second_pass, m) for m in first_pass)
+    again = _CurvatureSample(60, 20, np.random.default_rng(1))
+    assert all(torch.equal(again.matrix(state, train.inputs, shape), m) for m in first_pass)
+    exact = _CurvatureSample(60, None, np.random.default_rng(1))
+    assert torch.equal(exact.matrix(state, train.inputs, shape), full)
+    assert _CurvatureSample(60, 100, np.random.default_rng(1)).size == 60
+
+
+def test_lm_with_sampled_curvature_still_recovers_a_known_network() -> None:
+    kin, act = teacher_data(600)
+    config = MapConfig(hidden=4, max_epochs=100, max_fail=100, curvature_samples=128)
+    _, record = InverseMap.fit(kin, act, config=config, seed=0)
+    assert record.curvature_samples == 128 < record.n_train
+    assert record.test_mse < 1e-7 * act.var()
+    # JᵀJ from 128 of 420 samples, but each step accepted on the whole training split
+    assert np.all(np.diff(record.train_mse_per_epoch) < 0)
+
+
 def test_lm_recovers_a_known_network_and_beats_gradient_descent() -> None:
     kin, act = teacher_data(600)
     config = MapConfig(hidden=4, max_epochs=40, max_fail=40)
     fitted, record = InverseMap.fit(kin, act, config=config, seed=0)
+    assert record.curvature_samples == record.n_train  # fewer samples than the default: exact
     assert record.test_mse < 1e-7 * act.var()
 
     # Plain full-batch gradient descent from the same initial weights, same epoch budget,
@@ -125,9 +167,10 @@ def test_refinement_warm_starts_and_keeps_the_scalers() -> None:
     assert fitted.history == [first, record]
 
 
-def test_same_seed_gives_an_identical_map_and_another_seed_does_not() -> None:
+@pytest.mark.parametrize("curvature_samples", [None, 50])
+def test_same_seed_gives_an_identical_map_and_another_seed_does_not(curvature_samples: int | None) -> None:
     kin, act = noisy_data(300)
-    config = MapConfig(hidden=6, max_epochs=8)
+    config = MapConfig(hidden=6, max_epochs=8, curvature_samples=curvature_samples)  # default threads
     first, record_a = InverseMap.fit(kin, act, config=config, seed=11)
     second, record_b = InverseMap.fit(kin, act, config=config, seed=11)
     other, _ = InverseMap.fit(kin, act, config=config, seed=12)
@@ -201,6 +244,8 @@ def test_bad_configuration_is_rejected() -> None:
         MapConfig(hidden=0)
     with pytest.raises(ConfigError, match="split must be three positive fractions"):
         MapConfig(split=(0.8, 0.15, 0.15))
+    with pytest.raises(ConfigError, match="curvature_samples must be ≥ 1 or None"):
+        MapConfig(curvature_samples=0)
 
 
 def test_predict_checks_its_input() -> None:
