@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from typing import TextIO
 
 
@@ -36,6 +37,23 @@ class Reporter:
         if not self._bar_open:
             self.out.write("\n")
         self.out.flush()
+
+    def status(self, label: str, text: str) -> None:
+        """Redraw one status line (for work of unknown length, e.g. training epochs)."""
+        if self.quiet or not self.out.isatty():
+            return
+        now = time.monotonic()
+        if now - self._last_draw < 0.05:
+            return
+        self._last_draw = now
+        self.out.write(f"\r{label:<14} {text}\033[K")
+        self.out.flush()
+        self._bar_open = True
+
+    def training(self, label: str) -> Callable[[int, float], None]:
+        """An `on_epoch` callback for InverseMap.fit/refine that shows the epochs."""
+        return lambda epoch, val_mse: self.status(label, f"epoch {epoch}, validation MSE "
+                                                         f"{val_mse:.5f}")
 
     def line(self, text: str) -> None:
         if self.quiet:

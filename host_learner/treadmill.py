@@ -19,7 +19,8 @@ from host_learner.babble import babble_sequence
 from host_learner.client import RigClient, RunResult
 from host_learner.dataset import Accumulator, kinematics_and_activations_from_log
 from host_learner.errors import LearnerError
-from host_learner.inverse_map import InverseMap, MapConfig
+from host_learner.inverse_map import InverseMap
+from host_learner.map_config import MapConfig
 from host_learner.progress import Reporter
 from host_learner.search import Search, SearchConfig, SearchState
 from host_learner.session import Session, SessionError
@@ -154,7 +155,8 @@ class TreadmillExperiment:
         self.report.line(f"training the babble-only map on {len(kin)} samples")
         t0 = time.monotonic()
         self.map, record = InverseMap.fit(kin, act, config=self.config.map,
-                                          seed=training_seed(seed, 0))
+                                          seed=training_seed(seed, 0),
+                                          on_epoch=self.report.training("training map 0"))
         self.map.joint_range = self.joint_range
         self.session.save_map(self.map, 0)
         self.session.append_event(
@@ -186,7 +188,8 @@ class TreadmillExperiment:
         self.data.add_attempt(kin, act)
         t_ref = time.monotonic()
         record = self.map.refine(self.data.kinematics, self.data.activations,
-                                 seed=training_seed(self.session.seed, k))
+                                 seed=training_seed(self.session.seed, k),
+                                 on_epoch=self.report.training(f"refining {k}"))
         refine_s = time.monotonic() - t_ref
         self.session.save_map(self.map, k)
         st = self.search.state

@@ -35,7 +35,7 @@ def _default(obj: Any) -> Any:
         if dtype not in ALLOWED_DTYPES:
             raise TypeError(f"arrays of dtype {arr.dtype} cannot be sent")
         # A byte view of the array, not .tobytes(): msgpack copies it once into the payload.
-        raw = memoryview(arr.reshape(-1)).cast("B") if arr.size else b""
+        raw = memoryview(arr.reshape(-1)).cast("B") if arr.size else b""  # type: ignore[arg-type]
         payload = msgpack.packb([dtype, list(arr.shape), raw], use_bin_type=True)
         return msgpack.ExtType(ARRAY_EXT, payload)
     if isinstance(obj, np.generic):

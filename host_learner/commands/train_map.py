@@ -11,13 +11,16 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from host_learner.dataset import kinematics_and_activations_from_log
 from host_learner.errors import DataError
-from host_learner.inverse_map import InverseMap, MapConfig, TrainingRecord
+from host_learner.map_config import MapConfig
+
+if TYPE_CHECKING:
+    from host_learner.inverse_map import TrainingRecord
 from host_learner.logfile import read_log_csv
 from host_learner.trajectory import JointRange
 
@@ -57,6 +60,12 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--lowpass", type=float, metavar="HZ", help="zero-phase low-pass of a CSV log's angles"
     )
+    parser.add_argument(
+        "--curvature-samples",
+        type=int,
+        default=defaults.curvature_samples,
+        help="samples JᵀJ is built from per epoch; 0 for all of them, i.e. exact LM (default %(default)s)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     parser.set_defaults(func=run)
 
@@ -64,7 +73,10 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Train, optionally save, print the report; returns the exit status."""
     kin, act = load_training_data(args.input, rate_hz=args.rate, lowpass_hz=args.lowpass)
-    config = MapConfig(hidden=args.hidden, max_epochs=args.max_epochs, max_fail=args.max_fail)
+    from host_learner.inverse_map import InverseMap  # imports torch
+
+    config = MapConfig(hidden=args.hidden, max_epochs=args.max_epochs, max_fail=args.max_fail,
+                       curvature_samples=args.curvature_samples or None)
     inverse_map, record = InverseMap.fit(kin, act, config=config, seed=args.seed)
     inverse_map.joint_range = JointRange.from_angles(kin[:, 0], kin[:, 3])
     if args.out is not None:

@@ -1,0 +1,77 @@
+"""Settings of the inverse map and its Levenberg–Marquardt training (no torch here, so
+command lines can show the defaults without importing it)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from host_learner.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """Network size and Levenberg–Marquardt settings (defaults: the paper's / MATLAB's)."""
+
+    hidden: int = 15
+    """Number of tanh units in the hidden layer."""
+    mu: float = 1e-3
+    """Initial damping added to the diagonal of JᵀJ; reset to this at every fit or refine."""
+    mu_up: float = 10.0
+    """Factor applied to mu after a step that did not lower the training error."""
+    mu_down: float = 0.1
+    """Factor applied to mu after a step that lowered the training error."""
+    mu_max: float = 1e10
+    """Training stops ("mu_max") when mu would exceed this without finding a better step."""
+    min_grad: float = 1e-7
+    """Training stops ("min_grad") when ‖Jᵀe‖₂ (scaled units, summed over samples) drops below."""
+    max_epochs: int = 1000
+    """Training stops ("max_epochs") after this many accepted Levenberg–Marquardt steps."""
+    max_fail: int = 6
+    """Training stops ("validation") after this many consecutive epochs without a new best
+    validation MSE; the best-validation weights are kept in every case."""
+    split: tuple[float, float, float] = (0.7, 0.15, 0.15)
+    """Fractions of the samples drawn at random for training, validation and test."""
+    torch_threads: int = 1
+    """torch intra-op threads while training and predicting (restored afterwards); fixed so
+    that results reproduce bit for bit (at any fixed count; different counts differ in the
+    last bits). 1 by default: on the shared 2-core development machine, 2 threads made an
+    epoch 3 to 50 times slower whenever other jobs held a core (bench/bench_inverse_map.py)."""
+    curvature_samples: int | None = 512
+    """Training samples the Gauss–Newton matrix JᵀJ is built from each epoch; None: all of
+    them (plain Levenberg–Marquardt, which any value ≥ n_train also gives). Each epoch takes
+    the next block of this many columns of a permutation of the training split seeded by
+    the fit's seed (a new permutation after each pass) and scales their JᵀJ by
+    n_train / curvature_samples. The gradient Jᵀe, every accept/reject test and the
+    validation stay on the whole splits, so an accepted step always lowers the true
+    training error: the sampled JᵀJ + mu·I is positive definite, its step a descent
+    direction, and raising mu eventually finds a step that descends. On 21,000 training
+    samples an epoch takes about 5 ms on one core instead of 20–25 ms; on 30,000 samples of
+    simulated babbling, fits stopped after fewer epochs (median 104 against 182 over three
+    seeds) at a test MSE about 2 % above the full JᵀJ's and 19 % below scikit-learn's
+    MLPRegressor's (bench/bench_inverse_map.py). Of 384, 512, 768 and 1,024 samples, 512
+    and 768 needed the fewest epochs over ten seeds (medians 138, 102, 98, 124); larger
+    samples give slightly lower test MSE."""
+
+    def __post_init__(self) -> None:
+        checks = (
+            (self.hidden >= 1, f"hidden must be ≥ 1, got {self.hidden}"),
+            (self.mu > 0, f"mu must be > 0, got {self.mu}"),
+            (self.mu_up > 1, f"mu_up must be > 1, got {self.mu_up}"),
+            (0 < self.mu_down < 1, f"mu_down must lie in (0, 1), got {self.mu_down}"),
+            (self.mu_max > self.mu, f"mu_max must exceed mu, got {self.mu_max}"),
+            (self.min_grad >= 0, f"min_grad must be ≥ 0, got {self.min_grad}"),
+            (self.max_epochs >= 0, f"max_epochs must be ≥ 0, got {self.max_epochs}"),
+            (self.max_fail >= 1, f"max_fail must be ≥ 1, got {self.max_fail}"),
+            (self.torch_threads >= 1, f"torch_threads must be ≥ 1, got {self.torch_threads}"),
+            (
+                self.curvature_samples is None or self.curvature_samples >= 1,
+                f"curvature_samples must be ≥ 1 or None, got {self.curvature_samples}",
+            ),
+            (
+                len(self.split) == 3 and all(f > 0 for f in self.split) and abs(sum(self.split) - 1) < 1e-9,
+                f"split must be three positive fractions summing to 1, got {self.split}",
+            ),
+        )
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(message)
