@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     serve = sub.add_parser("serve", help="run the daemon (the default command)")
     serve.add_argument("--config", type=Path, help="TOML config file")
-    serve.add_argument("--rig", help="rig name: fake, hardware, sim, replay")
+    serve.add_argument("--rig", help="rig name: fake, hardware, sim")
     serve.add_argument("--clock", choices=("real", "virtual"))
     serve.add_argument("--bind", help="command endpoint, e.g. tcp://127.0.0.1:0 (free port)")
     serve.add_argument("--telemetry-bind", dest="telemetry_bind", help="telemetry PUB endpoint")

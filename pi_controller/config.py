@@ -5,7 +5,7 @@ TOML layout (every key optional; see deploy/daemon.example.toml):
     [daemon]   bind, telemetry_bind, journal, keys, clock, seed, ...
     [run]      rate_hz, activation_min, ...
     [safety]   hip_deg, knee_deg, max_encoder_failures, ...
-    [rig]      name = "fake" | "hardware" | "sim" | "replay", plus the rig's own keys
+    [rig]      name = "fake" | "hardware" | "sim", plus the rig's own keys
 """
 
 from __future__ import annotations
@@ -86,6 +86,32 @@ def _build(cls: type, table: dict[str, Any], section: str) -> Any:
     return cls(**kwargs)
 
 
+_NUMBER = (int, float)
+#: [daemon] keys and the types their values may have (None allowed for optional ones).
+_DAEMON_TYPES: dict[str, tuple[type, ...]] = {
+    "bind": (str,), "telemetry_bind": (str,), "journal": (Path,), "keys": (Path,),
+    "insecure": (bool,), "clock": (str,), "ready_file": (Path,), "seed": (int,),
+    "telemetry_decimation": (int,), "realtime": (bool,), "cpu": (int,),
+    "retention_days": _NUMBER, "retention_mb": _NUMBER,
+}
+
+
+def _check_daemon_value(key: str, value: Any) -> None:
+    types = _DAEMON_TYPES.get(key)
+    if types is None:
+        raise ConfigError(f"daemon.{key}: unknown key")
+    if value is None and getattr(DaemonConfig(), key) is None:
+        return
+    if (isinstance(value, bool) and bool not in types) or not isinstance(value, types):
+        wanted = " or ".join("path" if t is Path else t.__name__ for t in types)
+        raise ConfigError(f"daemon.{key}: must be {wanted}, got {value!r}")
+    number = float(value) if isinstance(value, int | float) else 0.0
+    if key == "telemetry_decimation" and number < 1:
+        raise ConfigError(f"daemon.{key}: must be ≥ 1, got {value}")
+    if key in ("retention_days", "retention_mb") and number < 0:
+        raise ConfigError(f"daemon.{key}: must be ≥ 0, got {value}")
+
+
 def load_config(path: Path | None, overrides: dict[str, Any]) -> DaemonConfig:
     """Read the TOML file (if any), then apply command-line overrides (non-None values)."""
     data: dict[str, Any] = {}
@@ -112,10 +138,8 @@ def load_config(path: Path | None, overrides: dict[str, Any]) -> DaemonConfig:
     for key in ("journal", "keys", "ready_file"):
         if isinstance(daemon.get(key), str):
             daemon[key] = Path(daemon[key])
-    valid = {f.name for f in fields(DaemonConfig)} - {"run", "safety", "rig_name", "rig"}
-    for key in daemon:
-        if key not in valid:
-            raise ConfigError(f"daemon.{key}: unknown key")
+    for key, value in daemon.items():
+        _check_daemon_value(key, value)
     if daemon.get("clock", "real") not in ("real", "virtual"):
         raise ConfigError(f"daemon.clock: must be 'real' or 'virtual', got {daemon['clock']!r}")
     run = _build(RunLimits, dict(data.get("run", {})), "run")

@@ -30,30 +30,16 @@ import numpy as np
 
 from pi_controller.loop import DONE
 from protocol.columns import ENERGY, ROW_DTYPE
+from protocol.files import fsync_dir, write_atomic
 
 log = logging.getLogger("g2p.journal")
 
 FORMAT_VERSION = 1
 FLUSH_INTERVAL_S = 0.5
-FINISHED_STATES = frozenset({"complete", "aborted", "faulted", "incomplete"})
 
 
 def _write_json_atomic(path: Path, obj: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".tmp")
-    with open(tmp, "w") as fh:
-        json.dump(obj, fh, indent=1, sort_keys=True)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    write_atomic(path, json.dumps(obj, indent=1, sort_keys=True))
 
 
 @dataclass
@@ -175,9 +161,6 @@ class Journal:
             return np.zeros(0, dtype=ROW_DTYPE)
         return np.fromfile(path, dtype=ROW_DTYPE, count=count, offset=start * ROW_DTYPE.itemsize)
 
-    def read_activations(self, run_id: str) -> np.ndarray:
-        return np.load(self.runs_dir / run_id / "activations.npy", allow_pickle=False)
-
     def is_retired(self, run_id: str) -> bool:
         """True if retention removed a run of this id (a re-send must not run it again)."""
         return run_id in self._retired
@@ -202,7 +185,7 @@ class Journal:
         _write_json_atomic(staging / "meta.json", meta)
         (staging / "rows.bin").touch()
         os.replace(staging, folder)
-        _fsync_dir(self.runs_dir)
+        fsync_dir(self.runs_dir)
         record = RunRecord(run_id, meta)
         self.records[run_id] = record
         return record

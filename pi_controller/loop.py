@@ -90,10 +90,14 @@ def run_loop(
     try:
         if plan.settle_ticks:
             # Hold idle tension without reading: the rig's tick count (fault and
-            # perturbation ticks) starts at the first sequence tick.
+            # perturbation ticks) starts at the first sequence tick. Waits tick by tick,
+            # so an abort or e-stop ends the settle at once.
             rig.idle(plan.idle_tension)
+            for k in range(1, plan.settle_ticks + 1):
+                if stop.is_set():
+                    break
+                clock.sleep_until(t0 + round(k * period_ns))
             t0 += round(plan.settle_ticks * period_ns)
-            clock.sleep_until(t0)
         for k in range(n):
             if stop.is_set():
                 state, message = "aborted", "aborted on request"
@@ -144,8 +148,15 @@ def run_loop(
     finally:
         try:
             rig.idle(plan.idle_tension)
-        finally:
-            row_queue.put(DONE)
+        except Exception as exc:  # idling failed: outputs off is the only safe state left
+            state, fault_code = "faulted", "idle_failed"
+            message = f"could not idle the outputs ({type(exc).__name__}: {exc}); set them off"
+            log.exception("run %s: idle failed, setting outputs off", plan.run_id)
+            try:
+                rig.off()
+            except Exception:
+                log.exception("run %s: setting the outputs off failed too", plan.run_id)
+        row_queue.put(DONE)
     timing = timing_stats(rows[:done], plan.rate_hz)
     if done:
         timing["skipped_slots"] = slot - done

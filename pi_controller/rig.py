@@ -67,7 +67,7 @@ class Sample:
 class FeatureSpec:
     """An optional start_run field a rig accepts (advertised in hello).
 
-    `kind` is the wire type ("str", "float", "int", "map"); `choices` lists the
+    `kind` is the wire type ("str", "float", "int", "bool", "map"); `choices` lists the
     allowed values of a "str" feature; `doc` says what it does, with units.
     """
 

@@ -17,8 +17,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -36,6 +35,7 @@ from pi_controller.rigs import create_rig
 from pi_controller.safety import SafetyGuard, clamp, validate_activations
 from protocol.columns import empty_rows, rows_to_columns
 from protocol.errors import ErrorCode, ProtocolError
+from protocol.files import write_atomic
 from protocol.limits import DEFAULT_FETCH_ROWS, MAX_FETCH_ROWS, MAX_MESSAGE_BYTES
 from protocol.messages import (
     PROTOCOL_VERSION,
@@ -141,9 +141,7 @@ class Daemon:
             "public_key": self.sockets.public_key.decode() if self.sockets.public_key else None,
             "rig": self.caps.name,
         }
-        tmp = self.config.ready_file.with_suffix(".tmp")
-        tmp.write_text(json.dumps(info))
-        os.replace(tmp, self.config.ready_file)
+        write_atomic(self.config.ready_file, json.dumps(info))
 
     def serve(self) -> None:
         """Answer requests until SIGTERM/SIGINT; then stop the run, idle, close."""
@@ -199,6 +197,9 @@ class Daemon:
         active = self.active
         if active is not None:
             self._publish_progress(active)
+            if active.writer.error is not None and not active.stop.is_set():
+                active.stop_reason = "aborted: the journal cannot be written"
+                active.stop.set()  # never move the motors without a record
             if active.thread is not None and not active.thread.is_alive():
                 self._finish(active)
         elif (self.outputs == "idle"
@@ -444,30 +445,37 @@ class Daemon:
             log.info("run %s: %s", active.record.run_id, line)
         guard = SafetyGuard(self.config.safety)
         with self.rig_lock, GcPaused(self.config.realtime):
-            active.result = run_loop(self.rig, self.clock, active.plan, active.rows, row_queue,
-                                     active.stop, guard)
-            if self.estopped is not None:
-                self.rig.off()
-            self.rig.end_run()
+            try:
+                active.result = run_loop(self.rig, self.clock, active.plan, active.rows,
+                                         row_queue, active.stop, guard)
+            finally:
+                try:
+                    self.rig.end_run()
+                except Exception:
+                    log.exception("run %s: end_run failed", active.record.run_id)
 
     def _finish(self, active: ActiveRun) -> None:
         """Main thread, after the run thread ended: wait for the journal, write the summary."""
         active.writer.join()
-        result = active.result
-        assert result is not None
+        result = active.result or LoopResult("faulted", 0, "internal", "the run thread died")
+        if self.estopped is not None:  # an e-stop during or right after the run
+            with self.rig_lock:
+                self.rig.off()
         state = result.state
         fault = None
         if result.fault_code:
             fault = {"code": result.fault_code, "message": result.message}
-        if active.writer.error is not None:
-            state, fault = "faulted", {"code": "journal_error", "message": str(active.writer.error)}
         message = active.stop_reason if state == "aborted" else result.message
-        rows = active.rows[: result.rows]
+        if active.writer.error is not None:
+            message = f"journal write failed: {active.writer.error}"
+            state, fault = "faulted", {"code": "journal_error", "message": message}
+        n_rows = min(result.rows, active.writer.written)  # what is on disk
+        rows = active.rows[:n_rows]
         summary = summarise(rows, state, {
             "fault": fault,
             "message": message,
             "n_ticks": len(active.plan.applied),
-            "clamped_ticks": int(active.plan.clamped[: result.rows].sum()),
+            "clamped_ticks": int(active.plan.clamped[:n_rows].sum()),
             "settle_ticks": active.plan.settle_ticks,
             "timing": result.timing,
             "ended_at": time.time(),
@@ -478,7 +486,7 @@ class Daemon:
         self.outputs = "off" if self.estopped else "idle"
         self.idle_since = time.monotonic()
         event(log, "run ended", event="run_end", run_id=active.record.run_id, state=state,
-              rows=result.rows, reward_mm=summary["reward_mm"], fault=fault,
+              rows=n_rows, reward_mm=summary["reward_mm"], fault=fault,
               outputs=self.outputs, timing=result.timing)
         self.journal.apply_retention()
 
@@ -522,20 +530,17 @@ class Daemon:
     def shutdown(self) -> None:
         """Abort the active run, wait for it (outputs idle), close everything. Idempotent."""
         active = self.active
-        if active is not None:
-            active.stop_reason = "aborted: daemon shutting down"
-            active.stop.set()
-            if active.thread is not None:
-                active.thread.join()
-            self._finish(active)
-        with self.rig_lock:
-            self.rig.close()
-        self.outputs = "off"
-        event(log, "daemon stopped; outputs idled then closed", event="stopped")
-        self.sockets.close()
+        try:
+            if active is not None:
+                active.stop_reason = "aborted: daemon shutting down"
+                active.stop.set()
+                if active.thread is not None:
+                    active.thread.join()
+                self._finish(active)
+        finally:
+            with self.rig_lock:
+                self.rig.close()
+            self.outputs = "off"
+            event(log, "daemon stopped; outputs idled then closed", event="stopped")
+            self.sockets.close()
 
-
-def describe_config(config: DaemonConfig) -> dict[str, Any]:
-    """A JSON-able view of the effective configuration (logged at start)."""
-    view = asdict(config)
-    return {k: (str(v) if isinstance(v, Path) else v) for k, v in view.items()}

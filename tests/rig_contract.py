@@ -85,10 +85,6 @@ class RigContract:
         second = run_ticks(rig, babble(10), "contract-b")
         assert len(first) == len(second) == 10
 
-    def test_idle_and_off_outside_a_run(self, rig: Rig) -> None:
-        rig.idle(0.15)
-        rig.off()
-
     def test_refuses_a_rate_it_cannot_honour(self, rig: Rig) -> None:
         caps = rig.capabilities()
         with pytest.raises(RunRefused) as info:

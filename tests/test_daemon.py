@@ -277,3 +277,27 @@ def test_bad_inputs_never_move_the_motors(daemon: DaemonProcess) -> None:
     assert unknown.value.code == "unknown_run"
     client.request("start_run", {"run_id": "good", "activations": acts(20)})
     assert wait_done(client, "good")["state"] == "complete"
+
+
+def test_more_bad_requests_and_conflicts(daemon: DaemonProcess) -> None:
+    client = daemon.client()
+    seq = acts(20)
+    client.request("start_run", {"run_id": "c1", "activations": seq})
+    wait_done(client, "c1")
+    for body in ({"offset": -1}, {"max_rows": 0}, {"max_rows": 50_001}):
+        with pytest.raises(RemoteError) as info:
+            client.request("fetch", {"run_id": "c1", **body})
+        assert info.value.code == "bad_message", body
+    with pytest.raises(RemoteError) as nan_rate:
+        client.request("start_run", {"run_id": "c2", "activations": seq, "rate_hz": float("nan")})
+    assert nan_rate.value.code == "bad_rate"
+    for body, field in (({"rate_hz": 100.0}, "rate_hz"),
+                        ({"options": {"fault": {"kind": "stuck", "device": "hip"}}}, "options")):
+        with pytest.raises(RemoteError) as conflict:
+            client.request("start_run", {"run_id": "c1", "activations": seq, **body})
+        assert conflict.value.code == "run_id_conflict" and field in conflict.value.message
+    same = client.request("start_run", {"run_id": "c1", "activations": seq, "rate_hz": 78.0}).body
+    assert same["state"] == "complete"
+    reply = client.request("estop", {"reason": ""}).body
+    assert reply["estopped"] is True and reply["reason"] == "e-stop command"
+    client.request("clear_estop")

@@ -25,6 +25,7 @@ def test_outputs_go_off_after_the_idle_timeout(tmp_path: Path) -> None:
         deadline = time.monotonic() + 10
         while client.request("status", {"run_id": "i1"}).body["state"] == "running":
             assert time.monotonic() < deadline
+            time.sleep(0.02)
         assert client.request("status").body["outputs"] == "idle"
         time.sleep(1.0)
         assert client.request("status").body["outputs"] == "off"
@@ -46,7 +47,7 @@ def test_safe_off_with_a_bad_config_is_one_clear_line(tmp_path: Path) -> None:
                           str(config)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 1
     assert out.stderr.strip() == ("g2p-pi: error: rig.name: unknown rig 'warp' "
-                                  "(known: fake, hardware, replay, sim)")
+                                  "(known: fake, hardware, sim)")
 
 
 def test_status_and_monitor_commands(tmp_path: Path) -> None:

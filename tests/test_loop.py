@@ -171,3 +171,21 @@ def test_exception_in_the_rig_still_idles() -> None:
     assert "driver bug" in (result.message or "")
     assert rig.log == ["idle 0.15"]
     assert items == [DONE]
+
+
+def test_a_failing_idle_faults_the_run_and_sets_outputs_off() -> None:
+    clock = VirtualClock()
+    rig = SlowRig(clock, {})
+    offs: list[bool] = []
+
+    def broken_idle(tension: float) -> None:
+        raise OSError("PWM chip gone")
+
+    rig.idle = broken_idle  # type: ignore[method-assign]
+    original_off = rig.off
+    rig.off = lambda: (offs.append(True), original_off())[1]  # type: ignore[method-assign]
+    result, _, items = execute(rig, clock, plan_for(np.full((5, 3), 0.5)))
+    assert result.state == "faulted" and result.fault_code == "idle_failed"
+    assert "PWM chip gone" in (result.message or "")
+    assert offs == [True] and items[-1] == DONE
+    np.testing.assert_array_equal(rig.duties, [0.0, 0.0, 0.0])

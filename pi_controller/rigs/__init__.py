@@ -17,7 +17,6 @@ RIGS: dict[str, str] = {
     "fake": "pi_controller.rigs.fake:FakeRig.from_config",
     "hardware": "pi_controller.rigs.hardware:HardwareRig.from_config",
     "sim": "sim_bridge.sim_rig:SimRig.from_config",
-    "replay": "sim_bridge.replay_rig:ReplayRig.from_config",
 }
 
 
