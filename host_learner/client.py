@@ -160,13 +160,14 @@ class RigClient:
             if body["done"]:
                 break
             if body["rows"] == 0:
-                raise RunFailed("incomplete", f"run {run_id} is not finished (state {body['state']})")
+                raise RunFailed("not_finished", f"run {run_id} has not finished (state {body['state']})")
         columns = {name: np.concatenate([p[name] for p in parts]) for name in COLUMN_NAMES}
         return RunResult(run_id, str(body["state"]), columns, dict(body["summary"]))
 
     def run(self, run_id: str, activations: np.ndarray, *,
-            options: Mapping[str, Any] | None = None, progress: Progress | None = None) -> RunResult:
+            options: Mapping[str, Any] | None = None, rate_hz: float | None = None,
+            progress: Progress | None = None) -> RunResult:
         """start_run + wait + fetch: safe to call again with the same run_id after any failure."""
-        self.start_run(run_id, activations, options)
+        self.start_run(run_id, activations, options, rate_hz)
         self.wait(run_id, progress=progress)
         return self.fetch(run_id)

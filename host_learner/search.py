@@ -98,7 +98,7 @@ class Search:
         if st.phase == "explore":
             st.explore_attempts += 1
             if reward_mm >= cfg.threshold_mm:
-                st.phase = "exploit"
+                st.phase = "exploit" if cfg.exploit_attempts > 0 else "done"
                 st.crossed_at = st.attempts
             elif st.explore_attempts >= cfg.max_explore:
                 st.phase = "failed"

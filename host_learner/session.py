@@ -24,6 +24,7 @@ import numpy as np
 
 from host_learner.errors import LearnerError
 from host_learner.logfile import read_log_csv, write_log_csv
+from protocol.files import write_atomic
 
 if TYPE_CHECKING:  # torch is imported only when a map is loaded
     from host_learner.inverse_map import InverseMap
@@ -44,15 +45,6 @@ def software_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             continue
     return versions
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 class Session:
@@ -91,7 +83,7 @@ class Session:
         }
         (root / "runs").mkdir()
         (root / "maps").mkdir()
-        _atomic_write(root / "session.json", json.dumps(meta, indent=1, sort_keys=True))
+        write_atomic(root / "session.json", json.dumps(meta, indent=1, sort_keys=True))
         (root / "events.jsonl").touch()
         return cls(root, meta)
 
@@ -158,7 +150,7 @@ class Session:
         os.replace(tmp, csv_path)
         info = {"format": "g2p-run-log", "format_version": LOG_FORMAT, "run_id": run_id,
                 "rows": len(next(iter(columns.values()))), "summary": summary}
-        _atomic_write(json_path, json.dumps(info, indent=1, sort_keys=True))
+        write_atomic(json_path, json.dumps(info, indent=1, sort_keys=True))
         return csv_path
 
     def load_run(self, run_id: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

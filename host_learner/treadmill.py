@@ -205,25 +205,28 @@ class TreadmillExperiment:
 
     def _run_with_retries(self, base: str, acts: np.ndarray, k: int) -> tuple[RunResult, int]:
         """Run an attempt; a faulted run is retried under base-rN with the same activations."""
-        retries = sum(1 for e in self.session.events()
-                      if e["kind"] == "fault" and e.get("attempt") == k)
+        faults = [e for e in self.session.events() if e["kind"] == "fault" and e.get("attempt") == k]
+        retries = len(faults)
         while True:
+            if retries > self.config.max_fault_retries:  # checked first: a resume adds no retry
+                last = faults[-1]["fault"] if faults else {}
+                raise LearnerError(f"attempt {k} failed {retries} times; last: {last}")
             run_id = base if retries == 0 else f"{base}-r{retries}"
-            result = self.client.run(run_id, acts, options=self.options,
+            result = self.client.run(run_id, acts, options=self.options, rate_hz=self.config.rate_hz,
                                      progress=lambda d, n: self.report.bar(f"attempt {k}", d, n))
             if result.state == "complete":
                 return result, retries
             fault = result.summary.get("fault") or {}
-            self.session.append_event("fault", attempt=k, run_id=run_id, state=result.state,
-                                      fault=fault, message=result.summary.get("message"))
+            faults.append(self.session.append_event(
+                "fault", attempt=k, run_id=run_id, state=result.state, fault=fault,
+                message=result.summary.get("message")))
             self.report.line(f"attempt {k}: run {run_id} {result.state} "
-                             f"({fault.get('code', '?')}: {fault.get('message', '')}); retrying")
+                             f"({fault.get('code', '?')}: {fault.get('message', '')})")
             retries += 1
-            if retries > self.config.max_fault_retries:
-                raise LearnerError(f"attempt {k} failed {retries} times; last: {fault}")
 
     def _run_clean(self, run_id: str, acts: np.ndarray, label: str) -> RunResult:
         result = self.client.run(run_id, acts, options=self.babble_options,
+                                 rate_hz=self.config.rate_hz,
                                  progress=lambda d, n: self.report.bar(label, d, n))
         if result.state != "complete":
             raise LearnerError(f"run {run_id} ended {result.state}: {result.summary.get('fault')}")

@@ -66,3 +66,9 @@ def test_attempt_generators_are_reproducible_and_distinct() -> None:
     d = attempt_rng(43, 3).uniform(size=10)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c) and not np.array_equal(a, d)
+
+
+def test_no_exploitation_ends_the_search_at_the_threshold() -> None:
+    search = Search(SearchConfig(exploit_attempts=0))
+    search.record(search.propose(attempt_rng(0, 1)), 100.0)
+    assert search.state.phase == "done" and search.state.crossed_at == 1

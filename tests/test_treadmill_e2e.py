@@ -243,3 +243,12 @@ def test_demo_stops_its_daemon_when_interrupted(tmp_path: Path, sig: int) -> Non
     assert demo.returncode != 0
     assert not Path(f"/proc/{daemons[0]}").exists() or \
         Path(f"/proc/{daemons[0]}/stat").read_text().split()[2] == "Z"
+
+
+def test_overlong_session_name_is_refused_before_anything_is_made(
+        sim: LocalDaemon, tmp_path: Path) -> None:
+    session_dir = tmp_path / ("s" * 81)
+    out = subprocess.run(g2p("babble", *rig_args(sim), "--session", str(session_dir), *SHORT),
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1 and "--session" in out.stderr and "{1,80}" in out.stderr
+    assert not session_dir.exists()

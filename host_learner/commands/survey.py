@@ -35,10 +35,17 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--session", type=Path, required=True, help="a session with a babble-only map (from g2p babble)"
     )
-    parser.add_argument("-n", type=int, default=200, help="attempts (default %(default)s)")
+    parser.add_argument("-n", type=_positive, default=200, help="attempts (default %(default)s)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, help="write the figures as JSON here")
     parser.set_defaults(func=run)
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:

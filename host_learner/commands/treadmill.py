@@ -22,11 +22,15 @@ from host_learner.errors import LearnerError
 from host_learner.progress import Reporter
 from host_learner.search import SearchConfig
 from host_learner.session import Session, SessionError
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import check_run_id
 
 if TYPE_CHECKING:
     from host_learner.treadmill import TreadmillConfig
+
+#: Longest session folder name: it prefixes run_ids, which the suffixes (-babble, -a001-r2,
+#: -survey0-0000) must keep within the protocol's 96 characters.
+MAX_SESSION_NAME = 80
 
 
 def register(subparsers: Any) -> None:
@@ -82,9 +86,11 @@ def open_session(client: RigClient, args: argparse.Namespace) -> tuple[Session, 
     root = args.session or Path("sessions") / f"{kind}-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
         check_run_id(root.name)
+        if len(root.name) > MAX_SESSION_NAME:
+            raise ProtocolError(ErrorCode.BAD_RUN_ID, "too long")
     except ProtocolError:
         raise LearnerError(f"--session: the folder name {root.name!r} prefixes run_ids and must "
-                           "match [A-Za-z0-9_.-]{1,80}") from None
+                           f"match [A-Za-z0-9_.-]{{1,{MAX_SESSION_NAME}}}") from None
     if args.resume:
         session = Session.open(root)
         check_resumable(session, hello, force=args.force)
@@ -92,19 +98,29 @@ def open_session(client: RigClient, args: argparse.Namespace) -> tuple[Session, 
     config = config_from_args(args)
     seed = args.seed if args.seed is not None else secrets.randbits(32)
     source = Session.open(args.babble_session) if args.babble_session else None
-    if source is not None:
+    if source is not None:  # everything about the source is checked before anything is made
         check_resumable(source, hello, force=args.force)
+        babble_events(source)
     session = Session.create(root, config=config.to_dict(), seed=seed, hello=hello)
     if source is not None:
         import_babble(source, session)
     return session, config
 
 
-def import_babble(source: Session, target: Session) -> None:
-    """Copy a session's babbling run, babble-only map and their events into a new session."""
-    events = {e["kind"]: e for e in source.events()}
+def babble_events(source: Session) -> dict[str, dict[str, Any]]:
+    """The babble_run and babble_map events of a session whose babble files are all there."""
+    events = {e["kind"]: e for e in source.events() if e["kind"] in ("babble_run", "babble_map")}
     if "babble_map" not in events:
         raise SessionError(f"{source.events_path}: the session has no babble-only map yet")
+    source.load_run(events["babble_run"]["run_id"])  # present and complete
+    if not source.map_path(0).is_file():
+        raise SessionError(f"{source.map_path(0)} does not exist")
+    return events
+
+
+def import_babble(source: Session, target: Session) -> None:
+    """Copy a session's babbling run, babble-only map and their events into a new session."""
+    events = babble_events(source)
     run_id = events["babble_run"]["run_id"]
     for suffix in (".csv", ".json"):
         shutil.copyfile(source.runs_dir / f"{run_id}{suffix}", target.runs_dir / f"{run_id}{suffix}")
