@@ -138,8 +138,14 @@ class SimParams:
     """Half-thickness of the belt box, m (thick, so the foot cannot tunnel through)."""
     belt_mass_kg: float = 0.5
     """Effective moving mass of belt and rollers along the belt, kg."""
-    belt_damping_ns_per_m: float = 8.0
-    """Viscous drag of the belt, N·s/m."""
+    belt_damping_ns_per_m: float = 2.0
+    """Viscous drag of the belt, N·s/m (0.2 N at 0.1 m/s: greased roller bearings; a light
+    unpowered belt's resistance is mostly its dry friction, below). Calibrated against the
+    learner's reward scale (docs/calibration.md): the dry friction decides whether a cycle
+    moves the belt at all, the drag how far a strong stroke drives it. At 8 N·s/m the
+    babble-only map of an air babble put 0–1 % of random attempts over the 64 mm threshold
+    and the best near 50–80 mm (with the map code of the time); at 2 N·s/m, 3–15 % cross
+    and the best reach ≈ 150 mm."""
     belt_friction_n: float = 0.8
     """Dry friction of the belt and roller bearings, N."""
     contact_friction: float = 1.0

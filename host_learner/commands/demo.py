@@ -20,6 +20,8 @@ from host_learner.commands.treadmill import add_session_args, run_session
 from host_learner.local_daemon import KeySet, LocalDaemon
 from host_learner.progress import Reporter
 
+DEFAULT_SEED = 2  #: the demo session seed unless --seed is given
+
 
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser("demo", help="simulated daemon + a full treadmill session",
@@ -36,7 +38,9 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.seed is None:
-        args.seed = 1  # the demo is reproducible by default
+        # Reproducible by default. Seed 2 crosses the threshold at attempt 7 on the
+        # calibrated simulated rig; seed 1 never crosses in 50 attempts (docs/calibration.md).
+        args.seed = DEFAULT_SEED
     if args.session is None:
         args.session = Path("sessions") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     reporter = Reporter(quiet=args.quiet)
