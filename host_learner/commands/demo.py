@@ -38,8 +38,10 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.seed is None:
-        # Reproducible by default. Seed 2 crosses the threshold at attempt 7 on the
-        # calibrated simulated rig; seed 1 never crosses in 50 attempts (docs/calibration.md).
+        # The session's own draws are fixed by the seed, but the simulated rig seeds its
+        # sensor noise from each run_id, which starts with the session name (a timestamp by
+        # default): demos with one seed and different names differ. On the calibrated rig
+        # seed 2 crossed 64 mm at attempts 4 and 7 in two demos; seed 1 once failed all 50.
         args.seed = DEFAULT_SEED
     if args.session is None:
         args.session = Path("sessions") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
