@@ -483,7 +483,7 @@ class Daemon:
         self.journal.finish(active.record, summary)
         self._publish_progress(active, final=True)
         self.active = None
-        self.outputs = "off" if self.estopped else "idle"
+        self.outputs = "off" if self.estopped or result.fault_code == "idle_failed" else "idle"
         self.idle_since = time.monotonic()
         event(log, "run ended", event="run_end", run_id=active.record.run_id, state=state,
               rows=n_rows, reward_mm=summary["reward_mm"], fault=fault,
