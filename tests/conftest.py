@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from tests.daemon_proc import DaemonProcess, KeySet, make_keys, start_daemon
+
+# Property tests draw the same examples on every run, so CI never flakes on a new draw;
+# HYPOTHESIS_PROFILE=explore searches afresh (that is how the duty-band rounding bug of
+# activation_to_duty was found).
+settings.register_profile("ci", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 @pytest.fixture

@@ -30,7 +30,8 @@ def activation_to_duty(activation: float, duty_min: float, duty_max: float) -> f
     """
     if not 0.0 <= activation <= 1.0:
         raise ValueError(f"activation must be in [0, 1], got {activation}")
-    return duty_min + activation * (duty_max - duty_min)
+    duty = duty_min + activation * (duty_max - duty_min)
+    return min(max(duty, duty_min), duty_max)  # rounding can land one ulp outside the band
 
 
 def _check_duty(duty: float) -> None:
