@@ -142,10 +142,10 @@ class SimParams:
     """Viscous drag of the belt, N·s/m (0.2 N at 0.1 m/s: greased roller bearings; a light
     unpowered belt's resistance is mostly its dry friction, below). Calibrated against the
     learner's reward scale (docs/calibration.md): the dry friction decides whether a cycle
-    moves the belt at all, the drag how far a strong stroke drives it. At 8 N·s/m the
-    babble-only map of an air babble put 0–1 % of random attempts over the 64 mm threshold
-    and the best near 50–80 mm (with the map code of the time); at 2 N·s/m, 3–15 % cross
-    and the best reach ≈ 150 mm."""
+    moves the belt at all, the drag how far a strong stroke drives it. With the babble-only
+    map of an air babble (seeds 1 and 2), 8 N·s/m put 5 % and 1 % of 200 random attempts
+    over the 64 mm threshold, best 96 and 73 mm; 2 N·s/m puts 12 % and 4.5 % over it, best
+    158 and 153 mm. Babble seeds 3–6 give weaker maps: 0–1 % at 2 N·s/m."""
     belt_friction_n: float = 0.8
     """Dry friction of the belt and roller bearings, N."""
     contact_friction: float = 1.0
