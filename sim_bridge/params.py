@@ -140,14 +140,17 @@ class SimParams:
     """Effective moving mass of belt and rollers along the belt, kg."""
     belt_damping_ns_per_m: float = 2.0
     """Viscous drag of the belt, N·s/m (0.2 N at 0.1 m/s: greased roller bearings; a light
-    unpowered belt's resistance is mostly its dry friction, below). Calibrated against the
-    learner's reward scale (docs/calibration.md): the dry friction decides whether a cycle
-    moves the belt at all, the drag how far a strong stroke drives it. With the babble-only
-    map of an air babble (seeds 1 and 2), 8 N·s/m put 5 % and 1 % of 200 random attempts
-    over the 64 mm threshold, best 96 and 73 mm; 2 N·s/m puts 12 % and 4.5 % over it, best
-    158 and 153 mm. Babble seeds 3–6 give weaker maps: 0–1 % at 2 N·s/m."""
-    belt_friction_n: float = 0.8
-    """Dry friction of the belt and roller bearings, N."""
+    unpowered belt's resistance is mostly its dry friction, below). Calibrated with the
+    friction against the learner's reward scale (docs/calibration.md): the drag sets how far
+    a strong stroke drives the belt (8 N·s/m before the calibration)."""
+    belt_friction_n: float = 0.55
+    """Dry friction of the belt and roller bearings, N (≈ 0.11 × the belt's weight; 0.8
+    before the calibration). It decides whether a cycle moves the belt at all: the leg's
+    backward push at the foot is about 1 N at most. Calibrated with the drag
+    (docs/calibration.md): with the babble-only map of an air babble, a median of 5 % of
+    200 random attempts over six babble seeds cross the 64 mm threshold (1–34 %; seed 3,
+    the demo's, 5 %), the best of them 92–281 mm; whole sessions cross in a median of
+    about 14 exploration attempts and end at 150–230 mm."""
     contact_friction: float = 1.0
     """Sliding friction coefficient of foot and shank on the belt (sandpaper on both)."""
     contact_timeconst_s: float = 0.005
