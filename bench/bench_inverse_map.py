@@ -259,6 +259,8 @@ def run() -> list[dict]:
             test_mse=mse,
             ratio=ratio,
             floor_met=mse < peer_mse and ratio < 1,
+            floor=(f"lower test MSE than scikit-learn's MLPRegressor in less time (MSE {mse:.4f} "
+                   f"vs {peer_mse:.4f}, time ratio {ratio:.2f})"),
             per_seed_epochs=[record.epochs for record in records],
             per_seed_test_mse=[record.test_mse for record in records],
             per_seed_s=times,
