@@ -42,8 +42,8 @@ def run(args: argparse.Namespace) -> int:
         # sensor noise from each run_id, which starts with the session name (a timestamp by
         # default): demos with one seed and different names differ. Seed 3's babble-only
         # map sits inside the calibration window (5 % of random attempts cross 64 mm); on
-        # the calibrated rig its sessions crossed at attempts 12, 14 and 35 and ended at
-        # 192–230 mm (docs/calibration.md).
+        # the calibrated rig all nine of its sessions crossed, at attempts 12–35, and
+        # ended at 95–296 mm (docs/calibration.md).
         args.seed = DEFAULT_SEED
     if args.session is None:
         args.session = Path("sessions") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
