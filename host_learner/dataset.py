@@ -18,6 +18,7 @@ from host_learner.kinematics import (
     joint_kinematics,
     resample_uniform,
 )
+from host_learner.map_config import DEFAULT_LAG_TICKS
 from protocol.columns import APPLIED
 
 #: Log columns the learner reads: tick start time, joint angles, applied activations.
@@ -68,9 +69,18 @@ def _as_float64(name: str, values: np.ndarray) -> np.ndarray:
 
 
 def kinematics_and_activations_from_log(
-    columns: dict[str, np.ndarray], rate_hz: float | None, *, lowpass_hz: float | None = None
+    columns: dict[str, np.ndarray],
+    rate_hz: float | None,
+    *,
+    lowpass_hz: float | None = None,
+    lag_ticks: int = DEFAULT_LAG_TICKS,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Kinematics (N×6) and applied activations (N×3) of one run log on a uniform grid.
+    """Kinematics and applied activations of one run log on a uniform grid, paired.
+
+    Row i of the result pairs the activation at grid sample i with the kinematics at
+    grid sample i + lag_ticks: the movement an activation causes, not the one it
+    started from. The last lag_ticks activations (and the first kinematics) have no
+    partner and are left out, so both arrays have N − lag_ticks rows.
 
     Args:
         columns: the run log as per-column arrays named as in `protocol.columns`; uses
@@ -79,10 +89,14 @@ def kinematics_and_activations_from_log(
         rate_hz: rate of the uniform grid the log is resampled to, Hz; None: the rate of
             the log's median tick interval.
         lowpass_hz: optional zero-phase low-pass cutoff for the angles, Hz.
+        lag_ticks: grid samples (ticks at rate_hz) from an activation to its kinematics,
+            ≥ 0; 0 pairs each row's activation with the angles read at its start.
 
     Returns:
         kinematics [q1, q̇1, q̈1, q2, q̇2, q̈2] in deg, deg/s, deg/s², and activations.
     """
+    if isinstance(lag_ticks, bool) or not isinstance(lag_ticks, int) or lag_ticks < 0:
+        raise DataError(f"lag_ticks must be an integer ≥ 0, got {lag_ticks!r}")
     missing = [name for name in LOG_INPUTS if name not in columns]
     if missing:
         raise DataError(f"run log is missing column(s): {', '.join(missing)}")
@@ -99,7 +113,9 @@ def kinematics_and_activations_from_log(
     signals = np.stack([arrays[name] for name in (*LOG_ANGLES, *APPLIED)], axis=1)
     _, on_grid = resample_uniform(arrays[LOG_TIME], signals, rate_hz)
     kin = joint_kinematics(on_grid[:, 0], on_grid[:, 1], rate_hz, lowpass_hz)
-    return kin, on_grid[:, 2:]
+    if lag_ticks >= len(kin):
+        raise DataError(f"run log has {len(kin)} samples, too few for a lag of {lag_ticks} ticks")
+    return kin[lag_ticks:], on_grid[: len(kin) - lag_ticks, 2:]
 
 
 def median_rate(t_s: np.ndarray) -> float:

@@ -1,11 +1,22 @@
-"""Settings of the inverse map and its Levenberg–Marquardt training (no torch here, so
-command lines can show the defaults without importing it)."""
+"""Settings of the inverse map, the pairing of its training data and its Levenberg–Marquardt
+training (no torch or scipy here, so command lines can show the defaults without importing
+them)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from host_learner.errors import ConfigError
+
+#: Ticks by which each activation is paired with later kinematics (see
+#: `kinematics_and_activations_from_log`). A log row holds the angles read at the start of
+#: its tick and the activation applied during it, so that activation first shows in the
+#: next row's angles; the motors' tension lag (15 ms on the simulated rig, ≈ 1.2 ticks)
+#: delays it further. On the simulated rig a map fitted to attempt samples alone explains
+#: them best at 1–2 ticks (test R² 0.86, 0.93, 0.94, 0.89, 0.81 for 0–4 ticks), and
+#: refinement after every attempt makes the map worse with 0 or 1 tick, better with 2 or
+#: 3 (docs/learner.md). A real rig's lag should be measured the same way.
+DEFAULT_LAG_TICKS = 2
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from host_learner.client import RigClient, RunResult
 from host_learner.dataset import Accumulator, kinematics_and_activations_from_log
 from host_learner.errors import LearnerError
 from host_learner.inverse_map import InverseMap
-from host_learner.map_config import MapConfig
+from host_learner.map_config import DEFAULT_LAG_TICKS, MapConfig
 from host_learner.progress import Reporter
 from host_learner.search import Search, SearchConfig, SearchState
 from host_learner.session import Session, SessionError
@@ -39,6 +39,7 @@ class TreadmillConfig:
     rate_hz: float = 78.0  #: loop rate the activations are computed for, Hz
     cycles: int = 20  #: cycles per attempt
     drop_fraction: float = 0.25  #: transient dropped from each attempt before refinement
+    lag_ticks: int = DEFAULT_LAG_TICKS  #: ticks from an activation to the kinematics it is paired with
     max_fault_retries: int = 2  #: retries of a faulted attempt (same activations, new run_id)
     scene: str | None = "treadmill"  #: run option `scene` of attempts, sent only if offered
     babble_scene: str | None = "air"  #: scene of the babble (the paper babbled in the air)
@@ -51,6 +52,9 @@ class TreadmillConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TreadmillConfig:
         data = dict(data)
+        # Sessions written before the lag existed paired each activation with the angles
+        # read at the start of its tick; resuming one must rebuild the same data.
+        data.setdefault("lag_ticks", 0)
         search = SearchConfig(**data.pop("search", {}))
         map_data = dict(data.pop("map", {}))
         if isinstance(map_data.get("split"), list):
@@ -149,7 +153,7 @@ class TreadmillExperiment:
         else:
             run_id = next(e for e in events if e["kind"] == "babble_run")["run_id"]
         columns, _ = self.session.load_run(run_id)
-        kin, act = kinematics_and_activations_from_log(columns, self.config.rate_hz)
+        kin, act = self._pairs(columns)
         self.data.add_babble(kin, act)
         self.joint_range = JointRange.from_angles(columns["hip_deg"], columns["knee_deg"])
         self.report.line(f"training the babble-only map on {len(kin)} samples")
@@ -184,8 +188,7 @@ class TreadmillExperiment:
         self.session.store_run(result.run_id, result.columns, result.summary)
         reward, power = result.reward_mm, result.mean_power_w
         self.search.record(features, reward)
-        kin, act = kinematics_and_activations_from_log(result.columns, self.config.rate_hz)
-        self.data.add_attempt(kin, act)
+        self.data.add_attempt(*self._pairs(result.columns))
         t_ref = time.monotonic()
         record = self.map.refine(self.data.kinematics, self.data.activations,
                                  seed=training_seed(self.session.seed, k),
@@ -232,6 +235,11 @@ class TreadmillExperiment:
             raise LearnerError(f"run {run_id} ended {result.state}: {result.summary.get('fault')}")
         return result
 
+    def _pairs(self, columns: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """(kinematics, activations) training pairs of one run log, with the session's lag."""
+        return kinematics_and_activations_from_log(columns, self.config.rate_hz,
+                                                   lag_ticks=self.config.lag_ticks)
+
     # -- resume --------------------------------------------------------------------------
 
     def _replay(self, events: list[dict[str, Any]]) -> None:
@@ -241,14 +249,14 @@ class TreadmillExperiment:
             return
         babble_id = next(e for e in events if e["kind"] == "babble_run")["run_id"]
         columns, _ = self.session.load_run(babble_id)
-        self.data.add_babble(*kinematics_and_activations_from_log(columns, self.config.rate_hz))
+        self.data.add_babble(*self._pairs(columns))
         self.joint_range = JointRange.from_dict(babble_map["joint_range"])
         version = 0
         for event in events:
             if event["kind"] != "attempt":
                 continue
             columns, _ = self.session.load_run(event["run_id"])
-            self.data.add_attempt(*kinematics_and_activations_from_log(columns, self.config.rate_hz))
+            self.data.add_attempt(*self._pairs(columns))
             self.search.record(np.asarray(event["features"]), float(event["reward_mm"]))
             fields = {k: event[k] for k in AttemptRecord.__dataclass_fields__}
             self.attempts.append(AttemptRecord(**fields))

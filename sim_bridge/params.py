@@ -148,9 +148,9 @@ class SimParams:
     before the calibration). It decides whether a cycle moves the belt at all: the leg's
     backward push at the foot is about 1 N at most. Calibrated with the drag
     (docs/calibration.md): with the babble-only map of an air babble, a median of 5 % of
-    200 random attempts over six babble seeds cross the 64 mm threshold (1–34 %; seed 3,
-    the demo's, 5 %), the best of them 92–281 mm; 12 of 16 whole sessions crossed, at a
-    median attempt of 13, and ended at 71–230 mm."""
+    200 random attempts over six babble seeds cross the 64 mm threshold (0.5–29 %; seed
+    5, the demo's, 9.5 %), the best of them 101–337 mm; all 16 whole sessions run crossed,
+    at a median attempt of 8.5, and ended at 67–271 mm."""
     contact_friction: float = 1.0
     """Sliding friction coefficient of foot and shank on the belt (sandpaper on both)."""
     contact_timeconst_s: float = 0.005

@@ -13,6 +13,7 @@ from host_learner.kinematics import (
     lowpass_zero_phase,
     resample_uniform,
 )
+from host_learner.map_config import DEFAULT_LAG_TICKS
 from protocol.columns import empty_rows, rows_to_columns
 
 RATE_HZ = 78.0
@@ -141,7 +142,7 @@ def test_log_to_kinematics_resamples_angles_and_applied_activations() -> None:
     act = np.stack([0.2 + 0.1 * t, 0.5 - 0.05 * t, np.full_like(t, 0.7)], axis=1)
     columns = log_columns(t, 10 + 20 * t, 5 - 3 * t, act)
     columns["req_m0"][:] = 1.0  # requested values must not be used
-    kin, applied = kinematics_and_activations_from_log(columns, RATE_HZ)
+    kin, applied = kinematics_and_activations_from_log(columns, RATE_HZ, lag_ticks=0)
     t_grid = t[0] + np.arange(len(kin)) * DT
     np.testing.assert_allclose(kin[:, 0], 10 + 20 * t_grid, atol=1e-9)
     np.testing.assert_allclose(kin[:, 1], 20.0, atol=1e-7)
@@ -151,9 +152,31 @@ def test_log_to_kinematics_resamples_angles_and_applied_activations() -> None:
 
 def test_log_to_kinematics_takes_the_median_tick_rate_by_default() -> None:
     t = np.arange(200) / 50.0
-    kin, _ = kinematics_and_activations_from_log(log_columns(t, t, -t, np.ones((200, 3))), None)
+    kin, _ = kinematics_and_activations_from_log(log_columns(t, t, -t, np.ones((200, 3))), None, lag_ticks=0)
     assert len(kin) == 200
     np.testing.assert_allclose(kin[:, 1], 1.0, atol=1e-9)  # d(hip)/dt with dt = 1/50 s
+
+
+def test_log_pairs_each_activation_with_the_kinematics_lag_ticks_later() -> None:
+    t = np.arange(100) * DT
+    act = np.stack([np.arange(100.0), np.zeros(100), np.zeros(100)], axis=1)  # tick number
+    columns = log_columns(t, 2 * np.arange(100.0), np.zeros(100), act)
+    unlagged_kin, unlagged_act = kinematics_and_activations_from_log(columns, RATE_HZ, lag_ticks=0)
+    kin, paired = kinematics_and_activations_from_log(columns, RATE_HZ, lag_ticks=3)
+    assert len(kin) == len(paired) == len(unlagged_kin) - 3
+    np.testing.assert_array_equal(kin, unlagged_kin[3:])
+    np.testing.assert_array_equal(paired, unlagged_act[:-3])
+    np.testing.assert_allclose(kin[:, 0], 2 * (paired[:, 0] + 3), atol=1e-9)  # hip = 2 × tick
+    default_kin, _ = kinematics_and_activations_from_log(columns, RATE_HZ)
+    assert len(default_kin) == len(unlagged_kin) - DEFAULT_LAG_TICKS
+
+
+@pytest.mark.parametrize("lag", [-1, 1.5, True, 100])
+def test_a_bad_lag_is_refused(lag: object) -> None:
+    t = np.arange(100) * DT
+    columns = log_columns(t, t, t, np.ones((100, 3)))
+    with pytest.raises(DataError, match="lag"):
+        kinematics_and_activations_from_log(columns, RATE_HZ, lag_ticks=lag)  # type: ignore[arg-type]
 
 
 def test_log_to_kinematics_names_a_missing_or_bad_column() -> None:

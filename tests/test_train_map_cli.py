@@ -81,7 +81,12 @@ def test_text_report_from_a_csv_run_log(tmp_path: Path) -> None:
     result = g2p("train-map", log, "--rate", "39", "--max-epochs", "5", "--max-fail", "2")
     assert result.returncode == 0, result.stderr
     assert "test MSE" in result.stdout and "epochs" in result.stdout and "wall time" in result.stdout
-    assert re.search(r": 200 samples \(", result.stdout)  # 400 ticks at 78 Hz resampled to 39 Hz
+    # 400 ticks at 78 Hz resampled to 39 Hz: 200 samples, less the default 2-sample lag
+    assert re.search(r": 198 samples \(", result.stdout)
+    unlagged = g2p("train-map", log, "--rate", "39", "--max-epochs", "5", "--lag-ticks", "0", "--json")
+    assert unlagged.returncode == 0, unlagged.stderr
+    report = json.loads(unlagged.stdout)
+    assert report["n_samples"] == 200 and report["lag_ticks"] == 0
 
 
 def bad_npz(tmp_path: Path, case: str) -> Path:

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from host_learner.local_daemon import KeySet, LocalDaemon
+from host_learner.map_config import DEFAULT_LAG_TICKS
 from host_learner.session import Session
 
 pytestmark = pytest.mark.slow
@@ -70,6 +71,7 @@ def test_short_session_end_to_end(sim: LocalDaemon, tmp_path: Path) -> None:
     assert babble["rows"] == 30 * 78
     meta = json.loads((session_dir / "session.json").read_text())
     assert meta["seed"] == 5 and meta["hello"]["rig"] == "sim"
+    assert meta["config"]["lag_ticks"] == DEFAULT_LAG_TICKS
     assert "torch" in meta["software"] and "numpy" in meta["software"]
 
 
@@ -127,6 +129,29 @@ def test_killed_host_resumes_to_the_same_final_state(tmp_path: Path) -> None:
         assert mine["reward_mm"] == theirs["reward_mm"]
         assert mine["val_mse"] == theirs["val_mse"]
     np.testing.assert_array_equal(final_map_prediction(ref_dir), final_map_prediction(ref_dir_real))
+
+
+def test_a_babble_session_is_reused_with_its_pairing(sim: LocalDaemon, tmp_path: Path) -> None:
+    source = tmp_path / "bab"
+    subprocess.run(g2p("babble", *rig_args(sim), "--session", str(source), *SHORT, "--lag-ticks", "1"),
+                   check=True, timeout=120, capture_output=True)
+    refused = tmp_path / "other-lag"
+    out = subprocess.run(g2p("treadmill", *rig_args(sim), "--session", str(refused),
+                             "--babble-session", str(source), "--lag-ticks", "2", *SHORT),
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1 and "lag of 1 ticks" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and not refused.exists()
+    reuse = tmp_path / "reuse"
+    out = subprocess.run(g2p("treadmill", *rig_args(sim), "--session", str(reuse),
+                             "--babble-session", str(source), *SHORT),
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert json.loads((reuse / "session.json").read_text())["config"]["lag_ticks"] == 1
+    events = Session.open(reuse).events()
+    assert [e["kind"] for e in events[:2]] == ["babble_run", "babble_map"]
+    assert events[0]["imported_from"] == str(source) and events[0]["run_id"] == "bab-babble"
+    assert (reuse / "maps" / "map-0000.pt").read_bytes() == (source / "maps" / "map-0000.pt").read_bytes()
+    assert len(attempts(reuse)) == 4
 
 
 def test_existing_session_is_refused_without_resume(sim: LocalDaemon, tmp_path: Path) -> None:

@@ -20,7 +20,7 @@ from host_learner.commands.treadmill import add_session_args, run_session
 from host_learner.local_daemon import KeySet, LocalDaemon
 from host_learner.progress import Reporter
 
-DEFAULT_SEED = 3  #: the demo session seed unless --seed is given
+DEFAULT_SEED = 5  #: the demo session seed unless --seed is given
 
 
 def register(subparsers: Any) -> None:
@@ -40,10 +40,10 @@ def run(args: argparse.Namespace) -> int:
     if args.seed is None:
         # The session's own draws are fixed by the seed, but the simulated rig seeds its
         # sensor noise from each run_id, which starts with the session name (a timestamp by
-        # default): demos with one seed and different names differ. Seed 3's babble-only
-        # map sits inside the calibration window (5 % of random attempts cross 64 mm); on
-        # the calibrated rig all nine of its sessions crossed, at attempts 12–35, and
-        # ended at 95–296 mm (docs/calibration.md).
+        # default): demos with one seed and different names differ. Seed 5's babble-only
+        # map sits inside the calibration window (9.5 % of random attempts cross 64 mm); on
+        # the calibrated rig all six of its sessions crossed, at attempts 2–42, and ended
+        # at 67–270 mm (docs/calibration.md).
         args.seed = DEFAULT_SEED
     if args.session is None:
         args.session = Path("sessions") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"

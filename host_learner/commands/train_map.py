@@ -17,7 +17,7 @@ import numpy as np
 
 from host_learner.dataset import kinematics_and_activations_from_log
 from host_learner.errors import DataError
-from host_learner.map_config import MapConfig
+from host_learner.map_config import DEFAULT_LAG_TICKS, MapConfig
 
 if TYPE_CHECKING:
     from host_learner.inverse_map import TrainingRecord
@@ -61,6 +61,13 @@ def register(subparsers: Any) -> None:
         "--lowpass", type=float, metavar="HZ", help="zero-phase low-pass of a CSV log's angles"
     )
     parser.add_argument(
+        "--lag-ticks",
+        type=int,
+        default=DEFAULT_LAG_TICKS,
+        metavar="N",
+        help="pair a CSV log's activations with the kinematics N ticks later (default %(default)s)",
+    )
+    parser.add_argument(
         "--curvature-samples",
         type=int,
         default=defaults.curvature_samples,
@@ -72,7 +79,8 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Train, optionally save, print the report; returns the exit status."""
-    kin, act = load_training_data(args.input, rate_hz=args.rate, lowpass_hz=args.lowpass)
+    kin, act = load_training_data(args.input, rate_hz=args.rate, lowpass_hz=args.lowpass,
+                                  lag_ticks=args.lag_ticks)
     from host_learner.inverse_map import InverseMap  # imports torch
 
     config = MapConfig(hidden=args.hidden, max_epochs=args.max_epochs, max_fail=args.max_fail,
@@ -87,16 +95,19 @@ def run(args: argparse.Namespace) -> int:
 
 
 def load_training_data(
-    path: Path, *, rate_hz: float | None = None, lowpass_hz: float | None = None
+    path: Path, *, rate_hz: float | None = None, lowpass_hz: float | None = None,
+    lag_ticks: int = DEFAULT_LAG_TICKS,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(kinematics N×6, activations N×k) from a CSV run log or an .npz."""
+    """(kinematics N×6, activations N×k) from a CSV run log (paired with `lag_ticks`,
+    see `kinematics_and_activations_from_log`) or an .npz (used as paired)."""
     if not path.is_file():
         raise DataError(f"{path}: no such file")
     suffix = path.suffix.lower()
     if suffix == ".npz":
         return _load_npz(path)
     if suffix == ".csv":
-        return kinematics_and_activations_from_log(read_log_csv(path), rate_hz, lowpass_hz=lowpass_hz)
+        return kinematics_and_activations_from_log(read_log_csv(path), rate_hz, lowpass_hz=lowpass_hz,
+                                                   lag_ticks=lag_ticks)
     raise DataError(f"{path}: expected a .csv run log or an .npz, not {suffix or 'no suffix'}")
 
 
@@ -131,6 +142,7 @@ def _summary(record: TrainingRecord, args: argparse.Namespace) -> dict[str, Any]
         "stop_reason": record.stop_reason,
         "wall_s": record.wall_s,
         "seed": record.seed,
+        "lag_ticks": args.lag_ticks if args.input.suffix.lower() == ".csv" else None,
         "out": None if args.out is None else str(args.out),
     }
 

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 from host_learner.client import RigClient
 from host_learner.commands.rig_args import add_rig_args, connect
 from host_learner.errors import LearnerError
+from host_learner.map_config import DEFAULT_LAG_TICKS
 from host_learner.progress import Reporter
 from host_learner.search import SearchConfig
 from host_learner.session import Session, SessionError
@@ -53,6 +54,10 @@ def add_session_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--babble-session", type=Path,
                         help="reuse the babbling run and map of this session")
     parser.add_argument("--babble-s", type=float, default=300.0, help="babbling duration, s")
+    parser.add_argument("--lag-ticks", type=int, metavar="N",
+                        help="ticks from an activation to the kinematics it is paired with for "
+                             f"training (default {DEFAULT_LAG_TICKS}; with --babble-session, that "
+                             "session's)")
     parser.add_argument("--max-explore", type=int, default=SearchConfig.max_explore,
                         help="exploration attempts before giving up (default %(default)s)")
     parser.add_argument("--exploit", type=int, default=SearchConfig.exploit_attempts,
@@ -74,7 +79,10 @@ def config_from_args(args: argparse.Namespace) -> TreadmillConfig:
 
     search = replace(SearchConfig(), max_explore=args.max_explore,
                      exploit_attempts=args.exploit, threshold_mm=args.threshold)
-    return TreadmillConfig(babble_s=args.babble_s, search=search)
+    lag = DEFAULT_LAG_TICKS if args.lag_ticks is None else args.lag_ticks
+    if lag < 0:
+        raise LearnerError(f"--lag-ticks must be ≥ 0, got {lag}")
+    return TreadmillConfig(babble_s=args.babble_s, lag_ticks=lag, search=search)
 
 
 def open_session(client: RigClient, args: argparse.Namespace) -> tuple[Session, TreadmillConfig]:
@@ -101,6 +109,12 @@ def open_session(client: RigClient, args: argparse.Namespace) -> tuple[Session, 
     if source is not None:  # everything about the source is checked before anything is made
         check_resumable(source, hello, force=args.force)
         babble_events(source)
+        # the imported map 0 was trained on the source's pairing: keep it for all data
+        source_lag = TreadmillConfig.from_dict(source.meta["config"]).lag_ticks
+        if args.lag_ticks is not None and args.lag_ticks != source_lag:
+            raise LearnerError(f"--lag-ticks {args.lag_ticks}: the babble of {source.root} was "
+                               f"paired with a lag of {source_lag} ticks")
+        config = replace(config, lag_ticks=source_lag)
     session = Session.create(root, config=config.to_dict(), seed=seed, hello=hello)
     if source is not None:
         import_babble(source, session)
