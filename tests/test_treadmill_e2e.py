@@ -73,6 +73,14 @@ def test_short_session_end_to_end(sim: LocalDaemon, tmp_path: Path) -> None:
     assert meta["seed"] == 5 and meta["hello"]["rig"] == "sim"
     assert meta["config"]["lag_ticks"] == DEFAULT_LAG_TICKS
     assert "torch" in meta["software"] and "numpy" in meta["software"]
+    scan = subprocess.run(g2p("lag-scan", str(session_dir), "--max-lag", "4", "--json"),
+                          capture_output=True, text=True, timeout=120)
+    assert scan.returncode == 0, scan.stderr
+    lags = json.loads(scan.stdout)
+    assert [fit["lag_ticks"] for fit in lags["fits"]] == [0, 1, 2, 3, 4]
+    assert lags["attempts"] == 4 and lags["session_lag_ticks"] == DEFAULT_LAG_TICKS
+    # the simulated rig: an activation shows one tick later, its tension lags another ≈ 1.2
+    assert lags["best_lag_ticks"] in (1, 2, 3)
 
 
 def _wait_for(predicate, timeout_s: float = 120.0, poll_s: float = 0.005) -> None:  # type: ignore[no-untyped-def]
@@ -152,6 +160,11 @@ def test_a_babble_session_is_reused_with_its_pairing(sim: LocalDaemon, tmp_path:
     assert events[0]["imported_from"] == str(source) and events[0]["run_id"] == "bab-babble"
     assert (reuse / "maps" / "map-0000.pt").read_bytes() == (source / "maps" / "map-0000.pt").read_bytes()
     assert len(attempts(reuse)) == 4
+    for bad, message in ((["--max-lag", "-1"], "--max-lag must be"), ([], "no attempts yet")):
+        scan = subprocess.run(g2p("lag-scan", str(source), *bad), capture_output=True, text=True,
+                              timeout=60)
+        assert scan.returncode == 1 and message in scan.stderr
+        assert len(scan.stderr.strip().splitlines()) == 1
 
 
 def test_existing_session_is_refused_without_resume(sim: LocalDaemon, tmp_path: Path) -> None:
