@@ -53,6 +53,7 @@ from threadpoolctl import threadpool_info
 from host_learner.babble import babble_sequence
 from host_learner.dataset import Accumulator, kinematics_and_activations_from_log
 from host_learner.inverse_map import InverseMap, MapConfig, TrainingRecord, split_indices
+from host_learner.map_config import DEFAULT_LAG_TICKS
 from host_learner.trajectory import JointRange, attempt_activations
 from pi_controller.config import RunLimits
 from protocol.columns import APPLIED
@@ -66,6 +67,7 @@ SCENE = "air"
 ACTIVATION_BAND = (RunLimits.activation_min, RunLimits.activation_max)  #: the daemon's clamp
 BABBLE_RUN_ID = "bench-babble"  #: names the rig's noise stream
 SEEDS = (0, 1, 2)
+LAG_TICKS = DEFAULT_LAG_TICKS  #: pairing of every training set here, as in a session
 ATTEMPT_FEATURES = np.array([0.9, 0.5, 0.7, 1.0, 0.3, 0.6, 0.8, 0.4, 0.7, 0.5])
 THREAD_PROBE_EPOCHS = 15
 CACHE_FORMAT = 1  #: bump when the recorded log's meaning changes
@@ -167,7 +169,8 @@ def refinement_data(
     (requested activations clamped into the tension band, as the daemon applies them)."""
     joint_range = JointRange.from_angles(kin[:, 0], kin[:, 3])
     requested = attempt_activations(ATTEMPT_FEATURES, inverse_map, joint_range, RATE_HZ)
-    attempt = kinematics_and_activations_from_log(record_on_sim(rig, requested, "bench-attempt"), RATE_HZ)
+    attempt = kinematics_and_activations_from_log(record_on_sim(rig, requested, "bench-attempt"), RATE_HZ,
+                                                 lag_ticks=LAG_TICKS)
     data = Accumulator(drop_fraction=0.0)
     data.add_babble(kin, act)
     data.add_attempt(*attempt)
@@ -224,7 +227,7 @@ def run() -> list[dict]:
     load_start = os.getloadavg()
     rig = SimRig.from_config({"scene": SCENE}, seed=RIG_SEED)
     log, cached = babble_log(rig)
-    kin, act = kinematics_and_activations_from_log(log, RATE_HZ)
+    kin, act = kinematics_and_activations_from_log(log, RATE_HZ, lag_ticks=LAG_TICKS)
     config = MapConfig()
     exact = dataclasses.replace(config, curvature_samples=None)
 
@@ -277,6 +280,7 @@ def run() -> list[dict]:
             "lm_fit_30k",
             fits,
             data=f"SimRig {SCENE} scene, {N_BABBLE} ticks of babbling, {'cached' if cached else 'simulated'}",
+            lag_ticks=LAG_TICKS,
             machine=note,
         ),
         lm_row("lm_fit_30k_exact", exact_fits),

@@ -1,7 +1,7 @@
 """Benchmark: one full `g2p demo` session, its wall time and the host's turnaround (issue 7).
 
 Runs `g2p demo --session <tmp>/demo-bench --quiet` as a subprocess (it starts its own
-simulated daemon: sim rig, virtual clock, CURVE; seed 1 by default), times it, then
+simulated daemon: sim rig, virtual clock, CURVE; the demo's default seed), times it, then
 reads the session's events.jsonl:
 
   turnaround_per_attempt  each `attempt` event's turnaround_s — the host's time for the

@@ -7,6 +7,7 @@ attempt's samples as a transient; here that fraction is a parameter, recorded.
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import numpy as np
@@ -79,7 +80,7 @@ def kinematics_and_activations_from_log(
 
     Row i of the result pairs the activation at grid sample i with the kinematics at
     grid sample i + lag_ticks: the movement an activation causes, not the one it
-    started from. The last lag_ticks activations (and the first kinematics) have no
+    started from. The last lag_ticks activations (and the first lag_ticks kinematics) have no
     partner and are left out, so both arrays have N − lag_ticks rows.
 
     Args:
@@ -95,8 +96,9 @@ def kinematics_and_activations_from_log(
     Returns:
         kinematics [q1, q̇1, q̈1, q2, q̇2, q̈2] in deg, deg/s, deg/s², and activations.
     """
-    if isinstance(lag_ticks, bool) or not isinstance(lag_ticks, int) or lag_ticks < 0:
+    if isinstance(lag_ticks, bool) or not isinstance(lag_ticks, numbers.Integral) or lag_ticks < 0:
         raise DataError(f"lag_ticks must be an integer ≥ 0, got {lag_ticks!r}")
+    lag_ticks = int(lag_ticks)
     missing = [name for name in LOG_INPUTS if name not in columns]
     if missing:
         raise DataError(f"run log is missing column(s): {', '.join(missing)}")

@@ -149,8 +149,8 @@ class SimParams:
     backward push at the foot is about 1 N at most. Calibrated with the drag
     (docs/calibration.md): with the babble-only map of an air babble, a median of 5 % of
     200 random attempts over six babble seeds cross the 64 mm threshold (0.5–29 %; seed
-    5, the demo's, 9.5 %), the best of them 101–337 mm; all 16 whole sessions run crossed,
-    at a median attempt of 8.5, and ended at 67–271 mm."""
+    5, the demo's, 9.5 %), the best of them 101–337 mm; all 16 whole sessions of its
+    table crossed, at a median attempt of 8.5, and ended at 67–271 mm."""
     contact_friction: float = 1.0
     """Sliding friction coefficient of foot and shank on the belt (sandpaper on both)."""
     contact_timeconst_s: float = 0.005

@@ -169,6 +169,8 @@ def test_log_pairs_each_activation_with_the_kinematics_lag_ticks_later() -> None
     np.testing.assert_allclose(kin[:, 0], 2 * (paired[:, 0] + 3), atol=1e-9)  # hip = 2 × tick
     default_kin, _ = kinematics_and_activations_from_log(columns, RATE_HZ)
     assert len(default_kin) == len(unlagged_kin) - DEFAULT_LAG_TICKS
+    numpy_lag, _ = kinematics_and_activations_from_log(columns, RATE_HZ, lag_ticks=np.int64(3))
+    np.testing.assert_array_equal(numpy_lag, kin)
 
 
 @pytest.mark.parametrize("lag", [-1, 1.5, True, 100])

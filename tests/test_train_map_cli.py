@@ -74,6 +74,15 @@ def test_json_report_has_the_fields_and_seed_fixes_the_result(tmp_path: Path) ->
     saved = InverseMap.load(out)
     assert saved.shape.hidden == 5 and saved.joint_range is not None
     assert saved.history[0].test_mse == report["test_mse"]
+    assert report["lag_ticks"] is None  # an .npz comes paired
+
+
+def test_a_lag_for_an_npz_or_a_negative_lag_is_one_clear_line(tmp_path: Path) -> None:
+    kin, act = babble_like(300)
+    data = save_npz(tmp_path / "babble.npz", kinematics=kin, activations=act)
+    assert_one_line_error(g2p("train-map", data, "--lag-ticks", "2"), "an .npz comes paired")
+    log = save_log(tmp_path / "run.csv", 100)
+    assert_one_line_error(g2p("train-map", log, "--lag-ticks", "-1"), "lag_ticks must be an integer ≥ 0")
 
 
 def test_text_report_from_a_csv_run_log(tmp_path: Path) -> None:

@@ -80,7 +80,7 @@ def test_short_session_end_to_end(sim: LocalDaemon, tmp_path: Path) -> None:
     assert [fit["lag_ticks"] for fit in lags["fits"]] == [0, 1, 2, 3, 4]
     assert lags["attempts"] == 4 and lags["session_lag_ticks"] == DEFAULT_LAG_TICKS
     # the simulated rig: an activation shows one tick later, its tension lags another ≈ 1.2
-    assert lags["best_lag_ticks"] in (1, 2, 3)
+    assert lags["best_lag_ticks"] in (2, 3)
 
 
 def _wait_for(predicate, timeout_s: float = 120.0, poll_s: float = 0.005) -> None:  # type: ignore[no-untyped-def]
@@ -160,6 +160,11 @@ def test_a_babble_session_is_reused_with_its_pairing(sim: LocalDaemon, tmp_path:
     assert events[0]["imported_from"] == str(source) and events[0]["run_id"] == "bab-babble"
     assert (reuse / "maps" / "map-0000.pt").read_bytes() == (source / "maps" / "map-0000.pt").read_bytes()
     assert len(attempts(reuse)) == 4
+    before = (reuse / "events.jsonl").read_bytes()
+    out = subprocess.run(g2p("treadmill", *rig_args(sim), "--session", str(reuse), "--resume",
+                             "--lag-ticks", "2", *SHORT), capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1 and "keeps its own" in out.stderr
+    assert (reuse / "events.jsonl").read_bytes() == before
     for bad, message in ((["--max-lag", "-1"], "--max-lag must be"), ([], "no attempts yet")):
         scan = subprocess.run(g2p("lag-scan", str(source), *bad), capture_output=True, text=True,
                               timeout=60)

@@ -42,8 +42,8 @@ def run(args: argparse.Namespace) -> int:
         # sensor noise from each run_id, which starts with the session name (a timestamp by
         # default): demos with one seed and different names differ. Seed 5's babble-only
         # map sits inside the calibration window (9.5 % of random attempts cross 64 mm); on
-        # the calibrated rig all six of its sessions crossed, at attempts 2–42, and ended
-        # at 67–270 mm (docs/calibration.md).
+        # the calibrated rig all eight of its sessions crossed, at attempts 2–42, and
+        # ended at 67–270 mm (docs/calibration.md).
         args.seed = DEFAULT_SEED
     if args.session is None:
         args.session = Path("sessions") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"

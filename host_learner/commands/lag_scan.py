@@ -1,9 +1,9 @@
 """`g2p lag-scan SESSION`: measure the rig's activation-to-kinematics lag from a session.
 
 Fits an inverse map to the session's attempts alone at each lag from 0 to --max-lag
-ticks and prints the test R² of each; the best is the value to pass as --lag-ticks to
-new sessions on that rig (docs/learner.md). The session needs a few attempts
-(a babble alone cannot show the lag).
+ticks and prints the test R² of each; the best (the largest lag within 0.01 of the top
+R²) is the value to pass as --lag-ticks to new sessions on that rig (docs/learner.md).
+The session needs a few attempts (a babble alone cannot show the lag).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     attempts = [e for e in session.events() if e["kind"] == "attempt"]
     if not attempts:
         raise LearnerError(f"{session.events_path}: no attempts yet; the lag shows only in attempts")
-    from host_learner.lag_scan import best_lag, scan_lags  # imports torch
+    from host_learner.lag_scan import R2_TOLERANCE, best_lag, scan_lags  # imports torch
     from host_learner.treadmill import TreadmillConfig
 
     config = TreadmillConfig.from_dict(session.meta["config"])
@@ -58,8 +58,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"session": str(session.root), "attempts": len(attempts),
                           "session_lag_ticks": config.lag_ticks, "best_lag_ticks": best.lag_ticks,
-                          "fits": [asdict(fit) for fit in fits]}))
+                          "r2_tolerance": R2_TOLERANCE, "fits": [asdict(fit) for fit in fits]}))
     else:
-        print(f"best: lag {best.lag_ticks} ticks (this session used {config.lag_ticks}; "
-              f"the learner's default is {DEFAULT_LAG_TICKS})")
+        print(f"best: lag {best.lag_ticks} ticks, the largest within {R2_TOLERANCE} of the top R² "
+              f"(this session used {config.lag_ticks}; the learner's default is {DEFAULT_LAG_TICKS})")
     return 0

@@ -63,9 +63,9 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--lag-ticks",
         type=int,
-        default=DEFAULT_LAG_TICKS,
         metavar="N",
-        help="pair a CSV log's activations with the kinematics N ticks later (default %(default)s)",
+        help="pair a CSV log's activations with the kinematics N samples later, samples of the "
+        f"--rate grid (default {DEFAULT_LAG_TICKS}; an .npz is used as paired)",
     )
     parser.add_argument(
         "--curvature-samples",
@@ -79,8 +79,9 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Train, optionally save, print the report; returns the exit status."""
+    lag = _lag_ticks(args)
     kin, act = load_training_data(args.input, rate_hz=args.rate, lowpass_hz=args.lowpass,
-                                  lag_ticks=args.lag_ticks)
+                                  lag_ticks=DEFAULT_LAG_TICKS if lag is None else lag)
     from host_learner.inverse_map import InverseMap  # imports torch
 
     config = MapConfig(hidden=args.hidden, max_epochs=args.max_epochs, max_fail=args.max_fail,
@@ -89,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     inverse_map.joint_range = JointRange.from_angles(kin[:, 0], kin[:, 3])
     if args.out is not None:
         inverse_map.save(args.out)
-    summary = _summary(record, args)
+    summary = _summary(record, args, lag)
     print(json.dumps(summary) if args.json else _text(summary))
     return 0
 
@@ -127,7 +128,16 @@ def _load_npz(path: Path) -> tuple[np.ndarray, np.ndarray]:
             raise DataError(f"{path}: cannot read its arrays ({exc})") from exc
 
 
-def _summary(record: TrainingRecord, args: argparse.Namespace) -> dict[str, Any]:
+def _lag_ticks(args: argparse.Namespace) -> int | None:
+    """The pairing lag of a CSV input (None for an .npz, which comes paired)."""
+    if args.input.suffix.lower() == ".csv":
+        return DEFAULT_LAG_TICKS if args.lag_ticks is None else int(args.lag_ticks)
+    if args.lag_ticks is not None:
+        raise DataError(f"{args.input}: --lag-ticks applies to a CSV run log; an .npz comes paired")
+    return None
+
+
+def _summary(record: TrainingRecord, args: argparse.Namespace, lag_ticks: int | None) -> dict[str, Any]:
     return {
         "input": str(args.input),
         "n_samples": record.n_samples,
@@ -142,7 +152,7 @@ def _summary(record: TrainingRecord, args: argparse.Namespace) -> dict[str, Any]
         "stop_reason": record.stop_reason,
         "wall_s": record.wall_s,
         "seed": record.seed,
-        "lag_ticks": args.lag_ticks if args.input.suffix.lower() == ".csv" else None,
+        "lag_ticks": lag_ticks,
         "out": None if args.out is None else str(args.out),
     }
 

@@ -102,7 +102,11 @@ def open_session(client: RigClient, args: argparse.Namespace) -> tuple[Session, 
     if args.resume:
         session = Session.open(root)
         check_resumable(session, hello, force=args.force)
-        return session, TreadmillConfig.from_dict(session.meta["config"])
+        config = TreadmillConfig.from_dict(session.meta["config"])
+        if args.lag_ticks is not None and args.lag_ticks != config.lag_ticks:
+            raise LearnerError(f"--lag-ticks {args.lag_ticks}: {root} was recorded with a lag of "
+                               f"{config.lag_ticks} ticks; a resumed session keeps its own")
+        return session, config
     config = config_from_args(args)
     seed = args.seed if args.seed is not None else secrets.randbits(32)
     source = Session.open(args.babble_session) if args.babble_session else None
