@@ -37,6 +37,17 @@ class SessionError(LearnerError):
     """A session directory is missing, exists already, or is corrupt; names the file."""
 
 
+def read_json(path: Path, missing: str = "") -> Any:
+    """The JSON document in `path`. A missing file ("<path> does not exist", then `missing`)
+    or one that is not JSON is a SessionError naming it."""
+    if not path.is_file():
+        raise SessionError(f"{path} does not exist{missing}")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise SessionError(f"{path} is corrupt: {exc}") from None
+
+
 def software_versions() -> dict[str, str]:
     versions = {"python": platform.python_version()}
     for dist in ("g2p-rig", "numpy", "torch", "pyzmq", "msgpack", "scipy", "mujoco"):
@@ -91,12 +102,7 @@ class Session:
     def open(cls, root: Path) -> Session:
         """An existing session, checked for corruption (nothing is modified)."""
         path = root / "session.json"
-        if not path.is_file():
-            raise SessionError(f"{path} does not exist: {root} is not a session")
-        try:
-            meta = json.loads(path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise SessionError(f"{path} is corrupt: {exc}") from None
+        meta = read_json(path, missing=f": {root} is not a session")
         if not isinstance(meta, dict) or meta.get("format_version") != SESSION_FORMAT:
             raise SessionError(f"{path}: not a session file of format {SESSION_FORMAT}")
         for key in ("name", "seed", "config", "hello"):
@@ -157,12 +163,7 @@ class Session:
         """A stored run's columns and summary; a missing or truncated log is a SessionError."""
         json_path = self.runs_dir / f"{run_id}.json"
         csv_path = self.runs_dir / f"{run_id}.csv"
-        try:
-            info = json.loads(json_path.read_text())
-        except FileNotFoundError:
-            raise SessionError(f"{json_path} does not exist") from None
-        except json.JSONDecodeError as exc:
-            raise SessionError(f"{json_path} is corrupt: {exc}") from None
+        info = read_json(json_path)
         if info.get("format_version") != LOG_FORMAT:
             raise SessionError(f"{json_path}: unknown log format {info.get('format_version')}")
         if not csv_path.is_file():

@@ -103,9 +103,7 @@ def open_session(client: RigClient, args: argparse.Namespace) -> tuple[Session, 
         session = Session.open(root)
         check_resumable(session, hello, force=args.force)
         config = TreadmillConfig.from_dict(session.meta["config"])
-        if args.lag_ticks is not None and args.lag_ticks != config.lag_ticks:
-            raise LearnerError(f"--lag-ticks {args.lag_ticks}: {root} was recorded with a lag of "
-                               f"{config.lag_ticks} ticks; a resumed session keeps its own")
+        check_lag_option(args, session, config.lag_ticks)
         return session, config
     config = config_from_args(args)
     seed = args.seed if args.seed is not None else secrets.randbits(32)
@@ -115,14 +113,20 @@ def open_session(client: RigClient, args: argparse.Namespace) -> tuple[Session, 
         babble_events(source)
         # the imported map 0 was trained on the source's pairing: keep it for all data
         source_lag = TreadmillConfig.from_dict(source.meta["config"]).lag_ticks
-        if args.lag_ticks is not None and args.lag_ticks != source_lag:
-            raise LearnerError(f"--lag-ticks {args.lag_ticks}: the babble of {source.root} was "
-                               f"paired with a lag of {source_lag} ticks")
+        check_lag_option(args, source, source_lag)
         config = replace(config, lag_ticks=source_lag)
     session = Session.create(root, config=config.to_dict(), seed=seed, hello=hello)
     if source is not None:
         import_babble(source, session)
     return session, config
+
+
+def check_lag_option(args: argparse.Namespace, session: Session, recorded: int) -> None:
+    """Refuse an explicit --lag-ticks that differs from the lag `session` recorded: its
+    data (resumed, or a reused babble and map 0) were paired with that lag."""
+    if args.lag_ticks is not None and args.lag_ticks != recorded:
+        raise LearnerError(f"--lag-ticks {args.lag_ticks}: {session.root} was recorded with a lag of "
+                           f"{recorded} ticks, and a session that resumes or reuses it keeps its own")
 
 
 def babble_events(source: Session) -> dict[str, dict[str, Any]]:
