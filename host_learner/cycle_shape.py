@@ -8,7 +8,7 @@ from typing import Any
 
 from host_learner.errors import ConfigError
 
-N_SPOKES = 10  #: spokes of a cycle: the feature vector's length
+N_SPOKES = 10  #: spokes of a cycle, and so the length of the search's feature vectors
 #: Values of `CycleShape.direction`: which joint follows the cosine of the spoke angle.
 DIRECTIONS = ("hip_cos", "hip_sin")
 

@@ -7,6 +7,7 @@ back to the same float64, so a write/read round trip is lossless (NaN and ±inf 
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,11 @@ def write_log_csv(path: str | Path, columns: dict[str, np.ndarray]) -> None:
     Columns are written in the dict's order (`protocol.columns.rows_to_columns` gives the
     protocol's order).
     """
+    Path(path).write_text(log_csv_text(columns), encoding="ascii")
+
+
+def log_csv_text(columns: dict[str, np.ndarray]) -> str:
+    """The text `write_log_csv` writes (for a caller that writes it atomically)."""
     names = list(columns)
     arrays = [np.asarray(columns[name]) for name in names]
     for name, array in zip(names, arrays, strict=True):
@@ -33,10 +39,11 @@ def write_log_csv(path: str | Path, columns: dict[str, np.ndarray]) -> None:
     lengths = sorted({len(array) for array in arrays})
     if len(lengths) > 1:
         raise DataError(f"log columns have different lengths: {lengths}")
-    with Path(path).open("w", encoding="ascii", newline="") as out:
-        out.write(",".join(names) + "\n")
-        for row in zip(*(array.tolist() for array in arrays), strict=True):
-            out.write(",".join(map(repr, row)) + "\n")
+    out = io.StringIO()
+    out.write(",".join(names) + "\n")
+    for row in zip(*(array.tolist() for array in arrays), strict=True):
+        out.write(",".join(map(repr, row)) + "\n")
+    return out.getvalue()
 
 
 def read_log_csv(path: str | Path) -> dict[str, np.ndarray]:

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-N_FEATURES = 10
+from host_learner.cycle_shape import N_SPOKES
 
 
 @dataclass(frozen=True)
@@ -83,16 +83,17 @@ class Search:
         return sigma(self.state.best_reward_mm, self.config)
 
     def propose(self, rng: np.random.Generator) -> np.ndarray:
-        """The next feature vector (10,), drawn with the attempt's own generator."""
+        """The next feature vector (one length per spoke of the cycle, 10), drawn with the
+        attempt's own generator."""
         cfg, st = self.config, self.state
         if self.finished:
             raise RuntimeError("the search has finished")
         if st.phase == "explore":
-            return rng.uniform(cfg.low, cfg.high, N_FEATURES)
+            return rng.uniform(cfg.low, cfg.high, N_SPOKES)
         assert st.best_features is not None
         centre = np.asarray(st.best_features)
         spread = sigma(st.best_reward_mm, cfg)
-        return np.clip(centre + rng.normal(0.0, spread, N_FEATURES), cfg.low, cfg.high)
+        return np.clip(centre + rng.normal(0.0, spread, N_SPOKES), cfg.low, cfg.high)
 
     def record(self, features: np.ndarray, reward_mm: float, map_version: int | None = None) -> None:
         """Account for one attempt's reward; may switch phase.

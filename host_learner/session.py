@@ -6,8 +6,10 @@
     <session>/runs/<run_id>.json  its summary, row count and log format version
     <session>/maps/map-NNNN.pt    each inverse-map version (0 = babble-only)
 
-Nothing in a session is ever rewritten: events are appended, runs and maps are
-written once under new names (a temporary file renamed into place).
+Nothing recorded is ever rewritten: events are appended, runs and maps are written once
+under new names (`protocol.files.write_atomic`: a temporary file, fsynced, renamed into
+place). The files derived from them (attempts.csv, summary.json, the report) are rewritten
+whenever they are made.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from host_learner.errors import LearnerError
-from host_learner.logfile import read_log_csv, write_log_csv
+from host_learner.logfile import log_csv_text, read_log_csv
 from protocol.files import write_atomic
 
 if TYPE_CHECKING:  # torch is imported only when a map is loaded
@@ -103,8 +105,9 @@ class Session:
         """An existing session, checked for corruption (nothing is modified)."""
         path = root / "session.json"
         meta = read_json(path, missing=f": {root} is not a session")
-        if not isinstance(meta, dict) or meta.get("format_version") != SESSION_FORMAT:
-            raise SessionError(f"{path}: not a session file of format {SESSION_FORMAT}")
+        if not isinstance(meta, dict) or "format_version" not in meta:
+            raise SessionError(f"{path}: not a session file (no format_version)")
+        check_format(path, "session", meta["format_version"], SESSION_FORMAT)
         for key in ("name", "seed", "config", "hello"):
             if key not in meta:
                 raise SessionError(f"{path} is missing {key!r}")
@@ -151,9 +154,7 @@ class Session:
         json_path = self.runs_dir / f"{run_id}.json"
         if json_path.exists():
             return csv_path
-        tmp = csv_path.with_name(csv_path.name + ".tmp")
-        write_log_csv(tmp, columns)
-        os.replace(tmp, csv_path)
+        write_atomic(csv_path, log_csv_text(columns))
         info = {"format": "g2p-run-log", "format_version": LOG_FORMAT, "run_id": run_id,
                 "rows": len(next(iter(columns.values()))), "summary": summary}
         write_atomic(json_path, json.dumps(info, indent=1, sort_keys=True))
@@ -164,8 +165,9 @@ class Session:
         json_path = self.runs_dir / f"{run_id}.json"
         csv_path = self.runs_dir / f"{run_id}.csv"
         info = read_json(json_path)
-        if info.get("format_version") != LOG_FORMAT:
-            raise SessionError(f"{json_path}: unknown log format {info.get('format_version')}")
+        if not isinstance(info, dict) or "rows" not in info:
+            raise SessionError(f"{json_path}: not a run summary (no row count)")
+        check_format(json_path, "run log", info.get("format_version"), LOG_FORMAT)
         if not csv_path.is_file():
             raise SessionError(f"{csv_path} does not exist")
         try:
@@ -184,9 +186,10 @@ class Session:
 
     def save_map(self, inverse_map: InverseMap, version: int) -> Path:
         path = self.map_path(version)
-        tmp = path.with_name(path.name + ".tmp")
+        tmp = path.with_name(path.name + ".saving")
         inverse_map.save(tmp)
-        os.replace(tmp, path)
+        write_atomic(path, tmp.read_bytes())  # fsynced before the rename
+        tmp.unlink()
         return path
 
     def load_map(self, version: int) -> InverseMap:
@@ -201,6 +204,19 @@ class Session:
             raise
         except Exception as exc:
             raise SessionError(f"{path} is corrupt: {exc}") from None
+
+
+def check_format(path: Path, what: str, found: Any, supported: int) -> None:
+    """Refuse a file of another format version, naming both versions and what can be done:
+    no earlier version exists to upgrade from, and a later one was written by a newer g2p."""
+    if found == supported:
+        return
+    if isinstance(found, int) and not isinstance(found, bool) and found > supported:
+        hint = "it was written by a newer g2p; upgrade g2p-rig to read it (no downgrade path)"
+    else:
+        hint = f"no upgrade path exists to format {supported}"
+    raise SessionError(f"{path}: {what} format version {found!r}, this g2p reads version "
+                       f"{supported}: {hint}")
 
 
 def _json_default(obj: object) -> Any:

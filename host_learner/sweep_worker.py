@@ -31,8 +31,9 @@ def run_treadmill(spec: RunSpec) -> dict[str, Any]:
 def _run_session(spec: RunSpec, root: Path) -> None:
     from host_learner.client import RigClient
     from host_learner.local_daemon import KeySet, LocalDaemon
-    from host_learner.treadmill import TreadmillExperiment, check_resumable
+    from host_learner.treadmill import live_experiment
     from host_learner.treadmill_config import TreadmillConfig
+    from host_learner.treadmill_session import check_resumable
 
     with tempfile.TemporaryDirectory(prefix="g2p-sweep-") as tmp:
         keys = KeySet.create(Path(tmp))
@@ -51,7 +52,7 @@ def _run_session(spec: RunSpec, root: Path) -> None:
                 _clear_unstarted(root)
                 session = Session.create(root, config=spec.settings, seed=spec.seed, hello=hello)
             config = TreadmillConfig.from_dict(session.meta["config"])
-            TreadmillExperiment(client, session, config).run()
+            live_experiment(client, session, config).run()
 
 
 def _clear_unstarted(root: Path) -> None:

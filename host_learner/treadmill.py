@@ -1,35 +1,49 @@
-"""The treadmill experiment: babble, train the inverse map, then the reward-driven search.
+"""The treadmill experiment of G2P: babble, fit the inverse map, then the reward-driven search.
 
-One session, one seed. Every random draw comes from a generator derived from the
-session seed and the attempt number (numpy SeedSequence spawn keys), so a resumed
-session draws exactly what an uninterrupted one would. Before each decision the
-previous one is in the event log; a completed run is re-fetched from the daemon's
-journal by its run_id, never run twice. When the search has finished, the best
-controller (the best features through the map version that earned them) and the best
-features through the final map are each run once more (`replay` events), and
-summary.json is rewritten after every attempt (host_learner.report.summary).
+    babble → map 0
+    for k = 1, 2, … until the search has finished:
+        decide   the search proposes features; their cycle, through the map, gives activations
+        run      the rig runs the activations; its log gives the reward
+        record   the reward goes into the search, the log's pairs into the training data
+        refine   the map is trained further on all data so far (map version k)
+    replay the best features through the map that earned them, and through the last map
+
+The step is written once. What answers its runs (`rig_answers`: the daemon, a recording,
+or the recording and then the daemon), what it writes or checks (`experiment_log`), and
+whether a map version is trained or read back (`MapMaker`) are handed in, so the live
+experiment, its resume and `g2p replay` all run this code. Lines marked `# [log]` and
+`# [time]` are bookkeeping, not the algorithm.
+
+Every random draw comes from a stream of the session seed (`host_learner.seeds`): the
+babble (key 0), attempt k's features (key 1, k) and map version k's split and start
+weights (key 2, k), so a resumed or replayed session draws exactly what the original did.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from host_learner.attempt_table import AttemptRecord
 from host_learner.babble import babble_sequence
-from host_learner.client import RigClient, RunResult, scene_option
+from host_learner.client import RigClient
 from host_learner.dataset import Accumulator, kinematics_and_activations_from_log
-from host_learner.errors import LearnerError
-from host_learner.inverse_map import InverseMap
+from host_learner.experiment_log import SessionLog
+from host_learner.map_config import MapConfig
 from host_learner.progress import Reporter
-from host_learner.report.summary import write_summary
+from host_learner.recording import Recording
+from host_learner.rig_answers import RigAnswers, RunRequest
 from host_learner.search import Search, SearchState
 from host_learner.seeds import derived_seed, generator
 from host_learner.session import Session, SessionError
 from host_learner.trajectory import JointRange, attempt_activations
 from host_learner.treadmill_config import TreadmillConfig
+from host_learner.treadmill_session import babble_origin
+
+if TYPE_CHECKING:
+    from host_learner.inverse_map import InverseMap, TrainingRecord
 
 BABBLE_KEY = 0
 ATTEMPT_KEY = 1
@@ -51,278 +65,174 @@ def training_seed(seed: int, version: int) -> int:
 
 
 def babble_activations(seed: int, config: TreadmillConfig) -> np.ndarray:
+    """The babble's N×3 activations of a session seed."""
     return babble_sequence(generator(seed, BABBLE_KEY), duration_s=config.babble_s,
                            rate_hz=config.rate_hz)
 
 
-@dataclass
-class AttemptRecord:
-    """One attempt as logged (the `attempt` event)."""
+class MapMaker:
+    """Trains map versions; with `stored`, a version that session has saved already is read
+    back instead (a resume: the same weights, without the training time)."""
 
-    attempt: int
-    run_id: str
-    phase: str
-    features: list[float]
-    reward_mm: float
-    mean_power_w: float
-    best_reward_mm: float
-    sigma: float | None
-    controller_map_version: int  #: map version that turned the features into activations
-    map_version: int  #: map version saved after this attempt's refinement
-    refine_epochs: int
-    val_mse: float
-    run_s: float
-    refine_s: float
-    turnaround_s: float
-    faults: int
+    def __init__(self, config: MapConfig, reporter: Reporter, stored: Session | None = None) -> None:
+        self.config = config
+        self.report = reporter
+        self.stored = stored
+
+    def first(self, kin: np.ndarray, act: np.ndarray, *, seed: int,
+              joint_range: JointRange) -> tuple[InverseMap, TrainingRecord]:
+        """Map 0, fitted to the babble's pairs."""
+        saved = self._saved(0)
+        if saved is not None:
+            return saved
+        from host_learner.inverse_map import InverseMap
+
+        inverse_map, record = InverseMap.fit(kin, act, config=self.config, seed=seed,
+                                             on_epoch=self.report.training("training map 0"))
+        inverse_map.joint_range = joint_range
+        return inverse_map, record
+
+    def refine(self, current: InverseMap, version: int, data: Accumulator, *,
+               seed: int) -> tuple[InverseMap, TrainingRecord]:
+        """Map `version`: `current` trained further (warm start) on all the data."""
+        saved = self._saved(version)
+        if saved is not None:
+            return saved
+        record = current.refine(data.kinematics, data.activations, seed=seed,
+                                on_epoch=self.report.training(f"refining map {version}"))
+        return current, record
+
+    def _saved(self, version: int) -> tuple[InverseMap, TrainingRecord] | None:
+        if self.stored is None or not self.stored.map_path(version).is_file():
+            return None
+        inverse_map = self.stored.load_map(version)
+        if not inverse_map.history:
+            raise SessionError(f"{self.stored.map_path(version)} has no training record")
+        return inverse_map, inverse_map.history[-1]
 
 
 class TreadmillExperiment:
-    """Drives one session against one daemon."""
+    """One session's experiment: `run()` goes from wherever the session is to its end."""
 
-    def __init__(self, client: RigClient, session: Session, config: TreadmillConfig,
-                 reporter: Reporter | None = None) -> None:
-        self.client = client
+    def __init__(self, session: Session, config: TreadmillConfig, rig: RigAnswers,
+                 log: SessionLog, maps: MapMaker) -> None:
         self.session = session
         self.config = config
-        self.report = reporter or Reporter(quiet=True)
+        self.rig = rig
+        self.log = log
+        self.maps = maps
         self.search = Search(config.search, SearchState())
         self.data = Accumulator(config.drop_fraction)
         self.map: InverseMap | None = None
         self.map_version = 0  #: version of `self.map`
         self.joint_range: JointRange | None = None
-        self.attempts: list[AttemptRecord] = []
-        offered = self.session.meta["hello"].get("features", {})
-        self.options = scene_option(offered, config.scene)
-        self.babble_options = scene_option(offered, config.babble_scene)
 
     # -- the whole experiment ----------------------------------------------------------
 
-    def prepare(self) -> None:
-        """Rebuild state from the event log; babble and train the first map if not done yet."""
-        events = self.session.events()
-        self._replay(events)
-        if self.map is None:
-            self._babble_and_train(events)
-
     def run(self) -> SearchState:
-        """Babble (or reuse), then search until finished. Resumes from the event log."""
-        self.prepare()
+        """Babble, then attempts until the search has finished, then the replays of the best."""
+        self.babble()
         while not self.search.finished:
-            self._attempt(self.search.state.attempts + 1)
-        self._replay_best()
-        if not any(e["kind"] == "finished" for e in self.session.events()):
-            st = self.search.state
-            self.session.append_event("finished", state=st.to_dict(),
-                                      attempts=st.attempts, best_reward_mm=st.best_reward_mm)
-        write_summary(self.session)
+            self.attempt(self.search.state.attempts + 1)
+        self.replay_best()
+        self.log.finished(self.search.state)
         return self.search.state
 
     # -- babbling ------------------------------------------------------------------------
 
-    def _babble_and_train(self, events: list[dict[str, Any]]) -> None:
-        seed = self.session.seed
-        run_id = f"{self.session.name}-babble"
-        if not any(e["kind"] == "babble_run" for e in events):
-            acts = babble_activations(seed, self.config)
-            self.report.line(f"babbling: {len(acts)} ticks ({self.config.babble_s:.0f} s at "
-                             f"{self.config.rate_hz:g} Hz) as run {run_id}")
-            t0 = time.monotonic()
-            result, _ = self._run_with_retries(run_id, acts, 0)
-            run_id = result.run_id  # -babble-rN after a retry
-            self.session.store_run(run_id, result.columns, result.summary)
-            self.session.append_event("babble_run", run_id=run_id, rows=len(acts),
-                                      run_s=time.monotonic() - t0)
-        else:
-            run_id = next(e for e in events if e["kind"] == "babble_run")["run_id"]
-        columns, _ = self.session.load_run(run_id)
+    def babble(self) -> None:
+        """Babble, and fit map 0 to the babble."""
+        cfg = self.config
+        seed, run_id = babble_origin(self.session, self.log.recording.babble_run)
+        acts = babble_activations(seed, cfg)
+        if self.log.recording.babble_run is None:
+            self.log.report.line(f"babbling: {len(acts)} ticks ({cfg.babble_s:.0f} s at "
+                                 f"{cfg.rate_hz:g} Hz) as run {run_id}")  # [log]
+        answer = self.rig.run(RunRequest(0, run_id, acts, cfg.babble_scene))
+        self.log.babble_run(answer.result, rows=len(acts), seed=seed, run_s=answer.run_s)  # [log]
+        columns = answer.result.columns
         kin, act = self._pairs(columns)
         self.data.add_babble(kin, act)
         self.joint_range = JointRange.from_angles(columns["hip_deg"], columns["knee_deg"])
-        self.report.line(f"training the babble-only map on {len(kin)} samples")
-        t0 = time.monotonic()
-        self.map, record = InverseMap.fit(kin, act, config=self.config.map,
-                                          seed=training_seed(seed, 0),
-                                          on_epoch=self.report.training("training map 0"))
-        self.map.joint_range = self.joint_range
-        self.session.save_map(self.map, 0)
-        self.session.append_event(
-            "babble_map", map_version=0, epochs=record.epochs, stop_reason=record.stop_reason,
-            train_mse=record.train_mse, val_mse=record.val_mse, test_mse=record.test_mse,
-            wall_s=time.monotonic() - t0, joint_range=self.joint_range.to_dict(),
-            data=self.data.record())
-        self.report.line(f"babble map: {record.epochs} epochs, test MSE {record.test_mse:.5f} "
-                         f"({record.stop_reason}, {record.wall_s:.1f} s)")
+        t0 = time.monotonic()  # [time]
+        self.map, record = self.maps.first(kin, act, seed=training_seed(seed, 0),
+                                           joint_range=self.joint_range)
+        if self.map.joint_range is None:  # maps saved before the range was stored with them
+            self.map.joint_range = self.joint_range
+        self.log.babble_map(self.map, record, self.joint_range, self.data,
+                            time.monotonic() - t0)  # [log]
 
     # -- one attempt ---------------------------------------------------------------------
 
-    def _attempt(self, k: int) -> None:
+    def attempt(self, k: int) -> None:
+        """The G2P step: decide → run → record → refine."""
         assert self.map is not None and self.joint_range is not None
-        t0 = time.monotonic()
-        phase = self.search.state.phase
-        sigma = self.search.current_sigma()
+        cfg = self.config
+        t0 = time.monotonic()  # [time]
+        # decide: features from the search, activations from the map
+        phase, sigma = self.search.state.phase, self.search.current_sigma()
         features = self.search.propose(attempt_rng(self.session.seed, k))
-        acts = attempt_activations(features, self.map, self.joint_range, self.config.rate_hz,
-                                   self.config.cycles, self.config.cycle)
         controller = self.map_version
-        base = f"{self.session.name}-a{k:03d}"
-        t_run = time.monotonic()
-        result, faults = self._run_with_retries(base, acts, k)
-        run_s = time.monotonic() - t_run
-        self.session.store_run(result.run_id, result.columns, result.summary)
-        reward, power = result.reward_mm, result.mean_power_w
-        self.search.record(features, reward, map_version=controller)
+        self.log.decision(k, {"phase": phase, "sigma": sigma, "features": features,
+                              "controller_map_version": controller})  # [log]
+        acts = attempt_activations(features, self.map, self.joint_range, cfg.rate_hz, cfg.cycles,
+                                   cfg.cycle)
+        # run
+        answer = self.rig.run(RunRequest(k, f"{self.session.name}-a{k:03d}", acts, cfg.scene))
+        result = answer.result
+        self.log.run(result)  # [log]
+        # record
+        self.search.record(features, result.reward_mm, map_version=controller)
         self.data.add_attempt(*self._pairs(result.columns))
-        t_ref = time.monotonic()
-        record = self.map.refine(self.data.kinematics, self.data.activations,
-                                 seed=training_seed(self.session.seed, k),
-                                 on_epoch=self.report.training(f"refining {k}"))
-        refine_s = time.monotonic() - t_ref
-        self.session.save_map(self.map, k)
+        # refine
+        t_refine = time.monotonic()  # [time]
+        self.map, fit = self.maps.refine(self.map, k, self.data,
+                                         seed=training_seed(self.session.seed, k))
         self.map_version = k
+        now = time.monotonic()  # [time]
         st = self.search.state
-        attempt = AttemptRecord(
+        self.log.attempt(AttemptRecord(
             attempt=k, run_id=result.run_id, phase=phase, features=[float(f) for f in features],
-            reward_mm=reward, mean_power_w=power, best_reward_mm=st.best_reward_mm, sigma=sigma,
-            controller_map_version=controller, map_version=k, refine_epochs=record.epochs,
-            val_mse=record.val_mse, run_s=run_s,
-            refine_s=refine_s, turnaround_s=time.monotonic() - t0 - run_s, faults=faults)
-        self.session.append_event("attempt", **asdict(attempt), search=st.to_dict(),
-                                  data=self.data.record()["n_samples"])
-        self.attempts.append(attempt)
-        write_summary(self.session)
-        self.report.line(format_attempt(attempt))
+            reward_mm=result.reward_mm, mean_power_w=result.mean_power_w,
+            best_reward_mm=st.best_reward_mm, sigma=sigma, controller_map_version=controller,
+            map_version=k, refine_epochs=fit.epochs, val_mse=fit.val_mse, run_s=answer.run_s,
+            refine_s=now - t_refine, turnaround_s=now - t0 - answer.run_s, faults=answer.faults),
+            st, self.data, self.map)  # [log]
 
-    # -- the best controller, replayed -------------------------------------------------------
+    # -- the best controller, replayed ---------------------------------------------------
 
-    def _replay_best(self) -> None:
+    def replay_best(self) -> None:
         """Run the best features once through the map that earned the best reward and once
-        through the final map (each logged as a `replay` event, skipped if already logged)."""
+        through the final map (evaluation only: not added to the training data)."""
         st = self.search.state
         if st.best_features is None or st.best_map_version is None or self.joint_range is None:
             return
-        done = {e["label"] for e in self.session.events() if e["kind"] == "replay"}
         for label, version in zip(REPLAYS, (st.best_map_version, self.map_version), strict=True):
-            if label in done:
-                continue
             inverse_map = self.map if version == self.map_version else self.session.load_map(version)
             assert inverse_map is not None
             acts = attempt_activations(np.asarray(st.best_features), inverse_map, self.joint_range,
                                        self.config.rate_hz, self.config.cycles, self.config.cycle)
             run_id = f"{self.session.name}-replay-{label.replace('_', '-')}"
-            result = self.client.run(run_id, acts, options=self.options, rate_hz=self.config.rate_hz,
-                                     progress=lambda d, n: self.report.bar("replay", d, n))
-            complete = result.state == "complete"
-            if complete:
-                self.session.store_run(result.run_id, result.columns, result.summary)
-            self.session.append_event(
-                "replay", label=label, run_id=run_id, state=result.state, map_version=version,
-                best_attempt=st.best_attempt, features=st.best_features,
-                logged_reward_mm=st.best_reward_mm,
-                reward_mm=result.reward_mm if complete else None,
-                mean_power_w=result.mean_power_w if complete else None)
-            reward = f"{result.reward_mm:.1f} mm" if complete else result.state
-            self.report.line(f"replay of the best features (attempt {st.best_attempt}, "
-                             f"{st.best_reward_mm:.1f} mm) through map {version}: {reward}")
-
-    def _run_with_retries(self, base: str, acts: np.ndarray, k: int) -> tuple[RunResult, int]:
-        """Run attempt k (0 is the babble) until a run of it completes.
-
-        A run that ends otherwise is retried under base-r1, base-r2, … with the same
-        activations; faults count against max_fault_retries (a resume adds none). A run
-        this host aborted on Ctrl-C/SIGTERM (an `interrupted` event) is re-sent first — it
-        may have completed — and, if it did not, replaced without counting as a fault.
-        Returns the completed run and the number of faults.
-        """
-        tries = [e for e in self.session.events()
-                 if e["kind"] in ("fault", "interrupted") and e.get("attempt") == k]
-        faults = [e for e in tries if e["kind"] == "fault"]
-        resend = bool(tries) and tries[-1]["kind"] == "interrupted"
-        suffix = len(tries) - resend
-        label = "babble" if k == 0 else f"attempt {k}"
-        options = self.babble_options if k == 0 else self.options
-        while True:
-            if len(faults) > self.config.max_fault_retries:  # checked first: a resume adds no retry
-                raise LearnerError(f"{label} failed {len(faults)} times; last run "
-                                   f"{faults[-1]['run_id']} {describe_end(faults[-1])}")
-            run_id = base if suffix == 0 else f"{base}-r{suffix}"
-            try:
-                result = self.client.run(run_id, acts, options=options, rate_hz=self.config.rate_hz,
-                                         progress=lambda d, n: self.report.bar(label, d, n))
-            except KeyboardInterrupt:
-                self.session.append_event("interrupted", attempt=k, run_id=run_id)
-                raise
-            if result.state == "complete":
-                return result, len(faults)
-            fault = result.summary.get("fault") or {}
-            event = {"state": result.state, "fault": fault, "message": result.summary.get("message")}
-            if not (resend and suffix == len(tries) - 1):  # not the run this host interrupted
-                faults.append(self.session.append_event("fault", attempt=k, run_id=run_id, **event))
-            self.report.line(f"{label}: run {run_id} {describe_end(event)}; retrying")
-            suffix += 1
+            answer = self.rig.run(RunRequest(-1, run_id, acts, self.config.scene, retry=False))
+            self.log.replay(label, answer.result, map_version=version, state=st)  # [log]
 
     def _pairs(self, columns: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """(kinematics, activations) training pairs of one run log, with the session's lag."""
         return kinematics_and_activations_from_log(columns, self.config.rate_hz,
                                                    lag_ticks=self.config.lag_ticks)
 
-    # -- resume --------------------------------------------------------------------------
 
-    def _replay(self, events: list[dict[str, Any]]) -> None:
-        """Rebuild data, map and search state from the event log and stored runs."""
-        babble_map = next((e for e in events if e["kind"] == "babble_map"), None)
-        if babble_map is None:
-            return
-        babble_id = next(e for e in events if e["kind"] == "babble_run")["run_id"]
-        columns, _ = self.session.load_run(babble_id)
-        self.data.add_babble(*self._pairs(columns))
-        self.joint_range = JointRange.from_dict(babble_map["joint_range"])
-        version = 0
-        for event in events:
-            if event["kind"] != "attempt":
-                continue
-            columns, _ = self.session.load_run(event["run_id"])
-            self.data.add_attempt(*self._pairs(columns))
-            # attempts logged before the field existed were also run through the map before them
-            event = {"controller_map_version": version, **event}
-            self.search.record(np.asarray(event["features"]), float(event["reward_mm"]),
-                               map_version=int(event["controller_map_version"]))
-            fields = {k: event[k] for k in AttemptRecord.__dataclass_fields__}
-            self.attempts.append(AttemptRecord(**fields))
-            version = int(event["map_version"])
-        self.map = self.session.load_map(version)
-        self.map_version = version
-        if self.map.joint_range is None:
-            self.map.joint_range = self.joint_range
-        if self.attempts:
-            self.report.line(f"resuming after attempt {self.attempts[-1].attempt} "
-                             f"(best {self.search.state.best_reward_mm:.1f} mm)")
+def live_experiment(client: RigClient, session: Session, config: TreadmillConfig,
+                    reporter: Reporter | None = None) -> TreadmillExperiment:
+    """The experiment against a daemon, from wherever `session` is: the steps it has
+    recorded are recomputed and checked (maps read back, runs from its files), the rest run
+    on the daemon and are written."""
+    from host_learner.rig_answers import LiveRig, RecordedRig, ResumingRig
 
-
-def describe_end(end: dict[str, Any]) -> str:
-    """'ended <state>: <why>' of a run summary or fault event, naming the fault code."""
-    fault = end.get("fault") or {}
-    why = end.get("message") or fault.get("message") or "no reason recorded"
-    code = f"{fault['code']}: " if fault.get("code") else ""
-    return f"ended {end.get('state')}: {code}{why}"
-
-
-def check_resumable(session: Session, hello: dict[str, Any], *, force: bool) -> None:
-    """Refuse to resume against a daemon whose rig config differs (unless forced)."""
-    was = session.meta["hello"].get("rig_config_hash")
-    now = hello.get("rig_config_hash")
-    if was != now and not force:
-        raise SessionError(
-            f"{session.root}: recorded against rig {session.meta['hello'].get('rig')} config "
-            f"{str(was)[:12]}, the daemon now has {hello.get('rig')} config {str(now)[:12]} "
-            "(use --force to resume anyway)")
-
-
-ATTEMPT_HEADER = (f"{'attempt':>7} {'phase':<8} {'reward mm':>10} {'best mm':>9} {'sigma':>6} "
-                  f"{'val MSE':>9} {'seconds':>8}")
-
-
-def format_attempt(a: AttemptRecord) -> str:
-    sigma = f"{a.sigma:.3f}" if a.sigma is not None else "-"
-    return (f"{a.attempt:>7} {a.phase:<8} {a.reward_mm:>10.1f} {a.best_reward_mm:>9.1f} "
-            f"{sigma:>6} {a.val_mse:>9.5f} {a.run_s + a.turnaround_s:>8.2f}")
+    reporter = reporter or Reporter(quiet=True)
+    recording = Recording(session)
+    live = LiveRig(client, session, rate_hz=config.rate_hz,
+                   max_fault_retries=config.max_fault_retries, reporter=reporter)
+    rig = ResumingRig(RecordedRig(recording), live)
+    log = SessionLog(session, recording, reporter, threshold_mm=config.search.threshold_mm)
+    return TreadmillExperiment(session, config, rig, log, MapMaker(config.map, reporter, session))

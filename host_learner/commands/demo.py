@@ -19,9 +19,7 @@ from host_learner.commands.treadmill import add_session_args, run_session, sessi
 from host_learner.local_daemon import KeySet, LocalDaemon
 from host_learner.progress import Reporter
 
-#: The demo session seed unless --seed is given; why this one: docs/calibration.md and
-#: docs/results.md. The simulated rig also seeds its sensor noise from each run_id (which
-#: starts with the session name), so demos with one seed and different names still differ.
+#: The demo session seed unless --seed is given (why this one: docs/calibration.md).
 DEFAULT_SEED = 5
 
 

@@ -46,9 +46,10 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # scipy and torch are imported here, not at start-up, so `g2p --help` stays quick
-    from host_learner.search import N_FEATURES, SearchConfig
+    from host_learner.cycle_shape import N_SPOKES
+    from host_learner.search import SearchConfig
     from host_learner.trajectory import JointRange, attempt_activations
-    from host_learner.treadmill import TreadmillConfig
+    from host_learner.treadmill_config import TreadmillConfig
 
     session = Session.open(args.session)
     config = TreadmillConfig.from_dict(session.meta["config"])
@@ -67,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     with connect(args) as client:
         options = scene_option(client.hello()["features"], config.scene)
         for i in range(args.n):
-            features = rng.uniform(search.low, search.high, N_FEATURES)
+            features = rng.uniform(search.low, search.high, N_SPOKES)
             acts = attempt_activations(features, inverse_map, joint_range, config.rate_hz, config.cycles,
                                        shape)
             result = client.run(f"{session.name}-survey{args.seed}-{i:04d}", acts, options=options)

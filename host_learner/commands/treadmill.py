@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import argparse
 import secrets
-import shutil
-import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -19,19 +17,13 @@ from typing import Any
 from host_learner.client import RigClient
 from host_learner.commands.rig_args import add_rig_args, connect, connection_argv
 from host_learner.cycle_shape import DIRECTIONS, CycleShape
-from host_learner.errors import LearnerError
 from host_learner.map_config import DEFAULT_LAG_TICKS
 from host_learner.progress import Reporter
 from host_learner.search import SearchConfig
-from host_learner.session import Session, SessionError
+from host_learner.session import Session
 from host_learner.treadmill_config import TreadmillConfig
+from host_learner.treadmill_session import SessionRequest, default_root, open_treadmill_session
 from protocol.cli_args import non_negative_int, number, positive_float, positive_int, seed_int
-from protocol.errors import ErrorCode, ProtocolError
-from protocol.messages import check_run_id
-
-#: Longest session folder name: it prefixes run_ids, which the suffixes (-babble, -a001-r2,
-#: -survey0-0000) must keep within the protocol's 96 characters.
-MAX_SESSION_NAME = 80
 
 
 def register(subparsers: Any) -> None:
@@ -148,71 +140,13 @@ def config_from_args(args: argparse.Namespace) -> TreadmillConfig:
                            search=search, map=replace(base.map, curvature_samples=curvature))
 
 
-def open_session(client: RigClient, args: argparse.Namespace) -> tuple[Session, TreadmillConfig]:
-    """Create or resume the session directory named by the arguments."""
-    from host_learner.treadmill import check_resumable
-
-    hello = client.hello()
+def session_request(args: argparse.Namespace) -> SessionRequest:
+    """The session the command line names, with its settings and seed."""
     kind = "babble" if args.babble_only else "treadmill"
-    root = args.session or Path("sessions") / f"{kind}-{time.strftime('%Y%m%d-%H%M%S')}"
-    try:
-        check_run_id(root.name)
-        if len(root.name) > MAX_SESSION_NAME:
-            raise ProtocolError(ErrorCode.BAD_RUN_ID, "too long")
-    except ProtocolError:
-        raise LearnerError(f"--session: the folder name {root.name!r} prefixes run_ids and must "
-                           f"match [A-Za-z0-9_.-]{{1,{MAX_SESSION_NAME}}}") from None
-    if args.resume:
-        session = Session.open(root)
-        check_resumable(session, hello, force=args.force)
-        config = TreadmillConfig.from_dict(session.meta["config"])
-        check_lag_option(args, session, config.lag_ticks)
-        return session, config
-    config = config_from_args(args)
-    seed = args.seed if args.seed is not None else secrets.randbits(32)
-    source = Session.open(args.babble_session) if args.babble_session else None
-    if source is not None:  # everything about the source is checked before anything is made
-        check_resumable(source, hello, force=args.force)
-        babble_events(source)
-        # the imported map 0 was trained on the source's pairing: keep it for all data
-        source_lag = TreadmillConfig.from_dict(source.meta["config"]).lag_ticks
-        check_lag_option(args, source, source_lag)
-        config = replace(config, lag_ticks=source_lag)
-    session = Session.create(root, config=config.to_dict(), seed=seed, hello=hello)
-    if source is not None:
-        import_babble(source, session)
-    return session, config
-
-
-def check_lag_option(args: argparse.Namespace, session: Session, recorded: int) -> None:
-    """Refuse an explicit --lag-ticks that differs from the lag `session` recorded: its
-    data (resumed, or a reused babble and map 0) were paired with that lag."""
-    if args.lag_ticks is not None and args.lag_ticks != recorded:
-        raise LearnerError(f"--lag-ticks {args.lag_ticks}: {session.root} was recorded with a lag of "
-                           f"{recorded} ticks, and a session that resumes or reuses it keeps its own")
-
-
-def babble_events(source: Session) -> dict[str, dict[str, Any]]:
-    """The babble_run and babble_map events of a session whose babble files are all there."""
-    events = {e["kind"]: e for e in source.events() if e["kind"] in ("babble_run", "babble_map")}
-    if "babble_map" not in events:
-        raise SessionError(f"{source.events_path}: the session has no babble-only map yet")
-    source.load_run(events["babble_run"]["run_id"])  # present and complete
-    if not source.map_path(0).is_file():
-        raise SessionError(f"{source.map_path(0)} does not exist")
-    return events
-
-
-def import_babble(source: Session, target: Session) -> None:
-    """Copy a session's babbling run, babble-only map and their events into a new session."""
-    events = babble_events(source)
-    run_id = events["babble_run"]["run_id"]
-    for suffix in (".csv", ".json"):
-        shutil.copyfile(source.runs_dir / f"{run_id}{suffix}", target.runs_dir / f"{run_id}{suffix}")
-    shutil.copyfile(source.map_path(0), target.map_path(0))
-    for kind in ("babble_run", "babble_map"):
-        fields = {k: v for k, v in events[kind].items() if k not in ("kind", "ts")}
-        target.append_event(kind, **fields, imported_from=str(source.root))
+    return SessionRequest(root=args.session or default_root(kind), config=config_from_args(args),
+                          seed=args.seed if args.seed is not None else secrets.randbits(32),
+                          resume=args.resume, force=args.force,
+                          babble_session=args.babble_session, lag_ticks=args.lag_ticks)
 
 
 def resume_command(args: argparse.Namespace, root: Path) -> list[str]:
@@ -224,16 +158,16 @@ def resume_command(args: argparse.Namespace, root: Path) -> list[str]:
 
 
 def run_session(client: RigClient, args: argparse.Namespace, reporter: Reporter) -> Session:
-    # torch is imported here, not at start-up, so light commands stay quick
-    from host_learner.treadmill import ATTEMPT_HEADER, TreadmillExperiment
-
-    session, config = open_session(client, args)
+    """Open the session against the daemon (its hello first: a bad key or a dead daemon
+    fails before torch is imported), then run the experiment to its end."""
+    session, config = open_treadmill_session(session_request(args), client.hello())
     args.resume_command = resume_command(args, session.root)
-    experiment = TreadmillExperiment(client, session, config, reporter)
+    from host_learner.treadmill import live_experiment  # torch, only once the daemon answered
+
+    experiment = live_experiment(client, session, config, reporter)
     if args.babble_only:
-        experiment.prepare()
+        experiment.babble()
         return session
-    reporter.line(ATTEMPT_HEADER)
     state = experiment.run()
     crossed = f"crossed {config.search.threshold_mm:g} mm at attempt {state.crossed_at}" \
         if state.crossed_at else "never crossed the threshold"

@@ -1,0 +1,158 @@
+"""Where the G2P step's runs are answered: by the daemon (`LiveRig`), by a session's
+recorded run logs (`RecordedRig`), or by the recording as far as it goes and then the
+daemon (`ResumingRig`, the resume of a session).
+
+The step asks one thing: run these activations under this run_id and give back the log.
+A live rig retries a run that did not complete under `<run_id>-r1`, `-r2`, … with the same
+activations and logs each fault in the session; a recorded rig answers with the run that
+completed in the recording, after checking that its requested activations are exactly
+the ones asked for.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from host_learner.client import RigClient, RunResult, scene_option
+from host_learner.errors import LearnerError
+from host_learner.progress import Reporter
+from host_learner.recording import Divergence, Recording, RecordingEnds, step_name
+from host_learner.session import Session
+from protocol.columns import REQUESTED
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """One run the step asks for."""
+
+    step: int  #: 0 the babble, k attempt k, -1 a replay of the best features
+    run_id: str  #: the run_id of the first try
+    activations: np.ndarray  #: N×3, [0, 1]
+    scene: str | None  #: the rig scene to run in, if the rig offers scenes
+    retry: bool = True  #: retry a run that does not complete (replays of the best do not)
+
+    @property
+    def label(self) -> str:
+        return "replay" if self.step < 0 else step_name(self.step)
+
+
+@dataclass(frozen=True)
+class Answer:
+    """A run's outcome: the run that completed (or the one try's outcome when not retried)."""
+
+    result: RunResult
+    faults: int  #: runs of this step that did not complete before this one
+    run_s: float  #: start, wait and fetch, s (0 when read from a recording)
+
+
+class RigAnswers(Protocol):
+    """What the G2P step runs on."""
+
+    def run(self, request: RunRequest) -> Answer: ...
+
+
+def describe_end(end: dict[str, Any]) -> str:
+    """'ended <state>: <why>' of a run summary or fault event, naming the fault code."""
+    fault = end.get("fault") or {}
+    why = end.get("message") or fault.get("message") or "no reason recorded"
+    code = f"{fault['code']}: " if fault.get("code") else ""
+    return f"ended {end.get('state')}: {code}{why}"
+
+
+class LiveRig:
+    """The daemon behind `client`; faults and interruptions are logged in `session`."""
+
+    def __init__(self, client: RigClient, session: Session, *, rate_hz: float,
+                 max_fault_retries: int, reporter: Reporter) -> None:
+        self.client = client
+        self.session = session
+        self.rate_hz = rate_hz
+        self.max_fault_retries = max_fault_retries
+        self.report = reporter
+        self.offered = session.meta["hello"].get("features", {})
+
+    def run(self, request: RunRequest) -> Answer:
+        """Run until a run of the step completes (or once, without `retry`).
+
+        Faults count against max_fault_retries (a resume adds none). A run this host
+        aborted on Ctrl-C/SIGTERM (an `interrupted` event) is re-sent first — it may have
+        completed — and, if it did not, replaced without counting as a fault.
+        """
+        t0 = time.monotonic()
+        options = scene_option(self.offered, request.scene)
+        tries = [e for e in self.session.events()
+                 if e["kind"] in ("fault", "interrupted") and e.get("attempt") == request.step]
+        faults = [e for e in tries if e["kind"] == "fault"]
+        resend = bool(tries) and tries[-1]["kind"] == "interrupted"
+        suffix = len(tries) - resend
+        while True:
+            if len(faults) > self.max_fault_retries:  # checked first: a resume adds no retry
+                raise LearnerError(f"{request.label} failed {len(faults)} times; last run "
+                                   f"{faults[-1]['run_id']} {describe_end(faults[-1])}")
+            run_id = request.run_id if suffix == 0 else f"{request.run_id}-r{suffix}"
+            try:
+                result = self.client.run(run_id, request.activations, options=options,
+                                         rate_hz=self.rate_hz,
+                                         progress=lambda d, n: self.report.bar(request.label, d, n))
+            except KeyboardInterrupt:
+                self.session.append_event("interrupted", attempt=request.step, run_id=run_id)
+                raise
+            if result.state == "complete" or not request.retry:
+                return Answer(result, len(faults), time.monotonic() - t0)
+            fault = result.summary.get("fault") or {}
+            event = {"state": result.state, "fault": fault, "message": result.summary.get("message")}
+            if not (resend and suffix == len(tries) - 1):  # not the run this host interrupted
+                faults.append(self.session.append_event("fault", attempt=request.step,
+                                                        run_id=run_id, **event))
+            self.report.line(f"{request.label}: run {run_id} {describe_end(event)}; retrying")
+            suffix += 1
+
+
+class RecordedRig:
+    """A session's recorded runs answer: the one that completed for the asked run_id, if its
+    requested activations are exactly the asked ones (else a Divergence)."""
+
+    def __init__(self, recording: Recording) -> None:
+        self.recording = recording
+        self.runs = recording.completed_runs()
+
+    def run(self, request: RunRequest) -> Answer:
+        if request.run_id not in self.runs:
+            raise RecordingEnds(f"{request.label}: no recorded run of {request.run_id}")
+        step, event = self.runs[request.run_id]
+        run_id = event["run_id"]
+        state = event.get("state", "complete")
+        if state != "complete":  # a replay of the best that did not complete
+            return Answer(RunResult(run_id, state, {}, {}), 0, 0.0)
+        columns, summary = self.recording.run_log(request.label, run_id)
+        requested = np.stack([columns[name] for name in REQUESTED], axis=1)
+        asked = np.asarray(request.activations, dtype=np.float64)
+        if requested.shape != asked.shape or not np.array_equal(requested, asked):
+            raise Divergence(request.label, "activations", _digest(requested), _digest(asked))
+        faults = self.recording.faults(step) if step >= 0 else 0
+        return Answer(RunResult(run_id, state, columns, summary), faults, 0.0)
+
+
+class ResumingRig:
+    """The recording answers as far as it goes, then the daemon."""
+
+    def __init__(self, recorded: RecordedRig, live: LiveRig) -> None:
+        self.recorded = recorded
+        self.live = live
+
+    def run(self, request: RunRequest) -> Answer:
+        if request.run_id in self.recorded.runs:
+            return self.recorded.run(request)
+        return self.live.run(request)
+
+
+def _digest(activations: np.ndarray) -> str:
+    """A short description of an activation array for a divergence message."""
+    if activations.ndim != 2 or not len(activations):
+        return f"shape {activations.shape}"
+    return (f"{activations.shape[0]}×{activations.shape[1]}, first row "
+            f"{[round(float(v), 6) for v in activations[0]]}, sum {float(activations.sum())!r}")
