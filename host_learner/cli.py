@@ -22,7 +22,10 @@ from host_learner.commands import (
     lag_scan,
     monitor,
     perturb,
+    replay,
     report,
+    sessions,
+    show,
     status,
     stop,
     survey,
@@ -45,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     # the order of `g2p --help`: the rig, experiments, analysis, bring-up
     for command in (keys, status, stop, monitor, demo, treadmill, sweep, air, track, perturb,
-                    survey, report, train_map, lag_scan, calibrate, jog):
+                    survey, sessions, show, report, replay, train_map, lag_scan, calibrate, jog):
         command.register(subparsers)
     return parser
 

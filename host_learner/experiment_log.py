@@ -73,6 +73,9 @@ class SessionLog:
                   "joint_range": joint_range.to_dict(), "data": data.record()}
         if self._recorded("babble map", self.recording.babble_map, fields):
             self._check_map("babble map", inverse_map, 0)
+            if not self.write:
+                self.report.line(f"babble and map 0 ({record.epochs} epochs, test MSE "
+                                 f"{record.test_mse:.5f}) match")
             return
         self.session.save_map(inverse_map, 0)
         self.session.append_event("babble_map", **fields)

@@ -33,6 +33,7 @@ if TYPE_CHECKING:  # torch is imported only when a map is loaded
 
 SESSION_FORMAT = 1
 LOG_FORMAT = 1
+SESSION_NAME = "session.json"  #: the file that makes a folder a session
 
 
 class SessionError(LearnerError):
@@ -96,14 +97,14 @@ class Session:
         }
         (root / "runs").mkdir()
         (root / "maps").mkdir()
-        write_atomic(root / "session.json", json.dumps(meta, indent=1, sort_keys=True))
+        write_atomic(root / SESSION_NAME, json.dumps(meta, indent=1, sort_keys=True))
         (root / "events.jsonl").touch()
         return cls(root, meta)
 
     @classmethod
     def open(cls, root: Path) -> Session:
         """An existing session, checked for corruption (nothing is modified)."""
-        path = root / "session.json"
+        path = root / SESSION_NAME
         meta = read_json(path, missing=f": {root} is not a session")
         if not isinstance(meta, dict) or "format_version" not in meta:
             raise SessionError(f"{path}: not a session file (no format_version)")
