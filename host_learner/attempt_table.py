@@ -1,6 +1,6 @@
 """One row per attempt: the `attempt` event's record, `attempts.csv`, and the table that
-`g2p treadmill` prints as it goes and `g2p show` prints afterwards (no numpy or torch here,
-so listing sessions stays quick)."""
+`g2p treadmill` prints as it goes and `g2p show` prints afterwards (no torch here, so listing
+sessions stays quick)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,11 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from host_learner.cycle_shape import N_SPOKES
+from host_learner.search import SearchConfig
 
 ATTEMPTS_NAME = "attempts.csv"
+#: The reward that ended exploration in the paper, mm (the search's default).
+PAPER_THRESHOLD_MM = SearchConfig.threshold_mm
 
 
 @dataclass
@@ -83,14 +86,16 @@ def attempts_csv(records: list[AttemptRecord]) -> str:
 
 
 def legend(threshold_mm: float) -> list[str]:
-    """What the table's columns mean, printed once above it."""
+    """What the table's columns mean, printed once above it (lines under 100 characters)."""
+    paper = "the paper's threshold" if threshold_mm == PAPER_THRESHOLD_MM else \
+        f"the paper's is {PAPER_THRESHOLD_MM:g} mm"
     return [
-        f"reward: how far the attempt moved the belt backward, mm; the first attempt to reach "
-        f"{threshold_mm:g} mm ends exploration (64 mm is the paper's threshold)",
-        "best: the best reward so far; sigma: spread of the exploitation draws around the best "
-        "features ('-' while exploring)",
-        "val MSE: validation error of the inverse map refined on all data after the attempt "
-        "(activations, squared); seconds: the whole attempt",
+        f"reward   belt travel backward during the attempt, mm; reaching {threshold_mm:g} mm "
+        f"({paper}) ends exploration",
+        "best     the best reward so far, mm",
+        "sigma    spread of the exploitation draws around the best features ('-' while exploring)",
+        "val MSE  validation error of the map refined after the attempt, activations squared",
+        "seconds  the whole attempt: run, trajectory, storing, refinement",
     ]
 
 

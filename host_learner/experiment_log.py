@@ -80,7 +80,7 @@ class SessionLog:
         self.session.save_map(inverse_map, 0)
         self.session.append_event("babble_map", **fields)
         self.report.line(f"babble map: {record.epochs} epochs, test MSE {record.test_mse:.5f} "
-                         f"({record.stop_reason}, {record.wall_s:.1f} s)")
+                         f"(stopped: {record.stop_reason}, {record.wall_s:.1f} s)")
 
     # -- one attempt -----------------------------------------------------------------
 

@@ -162,7 +162,7 @@ def test_show_prints_the_attempt_table_and_its_json(
     assert status == 0
     lines = out.splitlines()
     assert lines[0].startswith("session rec: seed 5, finished, 4 attempts, crossed at attempt 1")
-    assert any("64 mm is the paper's threshold" in line for line in lines)
+    assert any("(the paper's is 64 mm) ends exploration" in line for line in lines)
     rows = [line.split() for line in lines if line.split()[:1] in (["1"], ["2"], ["3"], ["4"])]
     logged = attempt_events(recorded)
     assert [float(r[2]) for r in rows] == [round(e["reward_mm"], 1) for e in logged]
