@@ -112,12 +112,20 @@ class LiveRig:
             suffix += 1
 
 
+#: Largest difference between recomputed and recorded activations a resume accepts: the
+#: map's output, recomputed through a stored map by another torch or BLAS build, may round
+#: differently in the last bits (1e-9 is a millionth of the finest PWM step). `g2p replay`
+#: accepts none.
+RESUME_ATOL = 1e-9
+
+
 class RecordedRig:
     """A session's recorded runs answer: the one that completed for the asked run_id, if its
-    requested activations are exactly the asked ones (else a Divergence)."""
+    requested activations are the asked ones, exactly or within `atol` (else a Divergence)."""
 
-    def __init__(self, recording: Recording) -> None:
+    def __init__(self, recording: Recording, *, atol: float = 0.0) -> None:
         self.recording = recording
+        self.atol = atol
         self.runs = recording.completed_runs()
 
     def run(self, request: RunRequest) -> Answer:
@@ -131,7 +139,9 @@ class RecordedRig:
         columns, summary = self.recording.run_log(request.label, run_id)
         requested = np.stack([columns[name] for name in REQUESTED], axis=1)
         asked = np.asarray(request.activations, dtype=np.float64)
-        if requested.shape != asked.shape or not np.array_equal(requested, asked):
+        if requested.shape != asked.shape or not (
+                np.array_equal(requested, asked) if self.atol == 0
+                else np.allclose(requested, asked, rtol=0.0, atol=self.atol)):
             raise Divergence(request.label, "activations", _digest(requested), _digest(asked))
         faults = self.recording.faults(step) if step >= 0 else 0
         return Answer(RunResult(run_id, state, columns, summary), faults, 0.0)

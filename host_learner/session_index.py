@@ -56,6 +56,15 @@ def headline(root: Path) -> dict[str, Any]:
             "best_reward_mm": summary["best_reward_mm"], "state": state_of(summary)}
 
 
+def open_treadmill(root: Path) -> Session:
+    """The treadmill session in `root`; another experiment's session is a LearnerError."""
+    session = Session.open(root)
+    kind = (read_summary(root) or {}).get("kind", "treadmill")
+    if kind != "treadmill":
+        raise LearnerError(f"{root} is a {kind} session; this command reads treadmill sessions")
+    return session
+
+
 def attempt_records(session: Session) -> list[AttemptRecord]:
     """The session's attempts, in order."""
     return [AttemptRecord.from_event(e) for e in session.events() if e["kind"] == "attempt"]

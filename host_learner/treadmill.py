@@ -225,14 +225,14 @@ class TreadmillExperiment:
 def live_experiment(client: RigClient, session: Session, config: TreadmillConfig,
                     reporter: Reporter | None = None) -> TreadmillExperiment:
     """The experiment against a daemon, from wherever `session` is: the steps it has
-    recorded are recomputed and checked (maps read back, runs from its files), the rest run
-    on the daemon and are written."""
-    from host_learner.rig_answers import LiveRig, RecordedRig, ResumingRig
+    recorded are recomputed and checked (maps read back, runs from its files, activations
+    within RESUME_ATOL), the rest run on the daemon and are written."""
+    from host_learner.rig_answers import RESUME_ATOL, LiveRig, RecordedRig, ResumingRig
 
     reporter = reporter or Reporter(quiet=True)
     recording = Recording(session)
     live = LiveRig(client, session, rate_hz=config.rate_hz,
                    max_fault_retries=config.max_fault_retries, reporter=reporter)
-    rig = ResumingRig(RecordedRig(recording), live)
+    rig = ResumingRig(RecordedRig(recording, atol=RESUME_ATOL), live)
     log = SessionLog(session, recording, reporter, threshold_mm=config.search.threshold_mm)
     return TreadmillExperiment(session, config, rig, log, MapMaker(config.map, reporter, session))

@@ -67,6 +67,31 @@ def test_runs_and_maps_leave_no_temporary_files(tmp_path: Path) -> None:
     assert sorted(p.name for p in session.runs_dir.iterdir()) == ["s-babble.csv", "s-babble.json"]
 
 
+@pytest.mark.parametrize(("item", "message"), [
+    ("hidden", "expected KEY=VALUE"),
+    ("colour=3", "unknown setting 'colour'"),
+    ("hidden=many", "'many' is not a whole number"),
+    ("hidden=0", "hidden must be ≥ 1"),
+    ("drop=1", "too large"),
+])
+def test_a_bad_with_setting_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                        item: str, message: str) -> None:
+    new_session(tmp_path / "s")
+    assert main(["replay", str(tmp_path / "s"), "--with", item]) == 1
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_another_experiments_session_is_refused_by_show_and_replay(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    new_session(tmp_path / "s")
+    (tmp_path / "s" / "summary.json").write_text(json.dumps({"kind": "coverage"}))
+    for command in ("show", "replay"):
+        assert main([command, str(tmp_path / "s")]) == 1
+        err = capsys.readouterr().err
+        assert "is a coverage session" in err and len(err.strip().splitlines()) == 1
+
+
 def visible_lines(text: str) -> list[str]:
     """What a terminal shows of `text`: each carriage return starts the line over."""
     lines = []

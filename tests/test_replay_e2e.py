@@ -143,19 +143,6 @@ def test_with_a_different_hidden_size_reports_each_attempts_map_errors(
     assert status == 0 and "map.hidden=8, lag_ticks=1" in out and "note: rewards" in out
 
 
-@pytest.mark.parametrize(("item", "message"), [
-    ("hidden", "expected KEY=VALUE"),
-    ("colour=3", "unknown setting 'colour'"),
-    ("hidden=many", "'many' is not a whole number"),
-    ("hidden=0", "hidden must be ≥ 1"),
-    ("drop=1", "too large"),
-])
-def test_a_bad_with_setting_is_one_line(recorded: Path, capsys: pytest.CaptureFixture[str],
-                                        item: str, message: str) -> None:
-    status, _, err = g2p(capsys, "replay", str(recorded), "--with", item)
-    assert status == 1 and message in err and len(err.strip().splitlines()) == 1
-
-
 def test_show_prints_the_attempt_table_and_its_json(
         recorded: Path, capsys: pytest.CaptureFixture[str]) -> None:
     status, out, _ = g2p(capsys, "show", str(recorded))

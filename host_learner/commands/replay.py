@@ -44,9 +44,10 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from host_learner.replay_with import parse_changes
+    from host_learner.session_index import open_treadmill
 
     changes = parse_changes(args.changes)  # a bad key fails before anything is read
-    session = Session.open(args.session)
+    session = open_treadmill(args.session)
     reporter = Reporter(quiet=args.quiet or args.json)
     if changes:
         return _compare(session, changes, reporter, args.json)

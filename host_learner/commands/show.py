@@ -21,10 +21,9 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from host_learner.attempt_table import HEADER, format_row, legend
     from host_learner.report.summary import treadmill_summary
-    from host_learner.session import Session
-    from host_learner.session_index import attempt_records, state_of
+    from host_learner.session_index import attempt_records, open_treadmill, state_of
 
-    session = Session.open(args.session)
+    session = open_treadmill(args.session)
     summary = treadmill_summary(session)
     records = attempt_records(session)
     if args.json:
