@@ -97,12 +97,13 @@ def check(step: str, recorded: dict[str, Any], replayed: dict[str, Any]) -> None
 
 
 def same(recorded: Any, replayed: Any) -> bool:
-    """Exact equality of JSON-like values (lists, dicts, numbers, arrays)."""
+    """Exact equality of JSON-like values (lists, dicts, numbers, arrays). A dict matches if
+    every key it recorded matches: keys added since (older sessions lack them) are not
+    compared."""
     if isinstance(replayed, np.ndarray | np.generic):
         replayed = replayed.tolist()
     if isinstance(recorded, dict) and isinstance(replayed, dict):
-        return recorded.keys() == replayed.keys() and all(same(recorded[k], replayed[k])
-                                                          for k in recorded)
+        return all(k in replayed and same(v, replayed[k]) for k, v in recorded.items())
     if isinstance(recorded, list | tuple) and isinstance(replayed, list | tuple):
         return len(recorded) == len(replayed) and all(map(same, recorded, replayed))
     return bool(recorded == replayed)

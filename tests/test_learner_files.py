@@ -163,3 +163,17 @@ def test_babble_fails_on_its_connection_before_importing_torch(tmp_path: Path) -
                              capture_output=True, text=True, timeout=60)
         assert out.stdout.split() == ["1", "False"], out.stderr
         assert not (tmp_path / "never").exists()
+
+
+def test_a_recorded_value_is_compared_exactly_and_named() -> None:
+    from host_learner.recording import Divergence, check
+
+    recorded = {"features": [0.5, 0.25], "search": {"phase": "explore", "attempts": 1},
+                "run_s": 1.0}
+    check("attempt 1", recorded, {"features": np.array([0.5, 0.25]), "run_s": 9.0,
+                                  "search": {"phase": "explore", "attempts": 1, "added": None}})
+    with pytest.raises(Divergence, match=r"attempt 1: features differs: recorded \[0.5, 0.25\], "
+                                         r"replayed \[0.5, 0.2500000000000001\]"):
+        check("attempt 1", recorded, {"features": np.array([0.5, 0.2500000000000001])})
+    with pytest.raises(Divergence, match="search differs"):
+        check("attempt 1", recorded, {"search": {"phase": "exploit", "attempts": 1}})

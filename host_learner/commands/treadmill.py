@@ -19,8 +19,9 @@ from host_learner.commands.rig_args import add_rig_args, connect, connection_arg
 from host_learner.cycle_shape import DIRECTIONS, CycleShape
 from host_learner.map_config import DEFAULT_LAG_TICKS
 from host_learner.progress import Reporter
+from host_learner.recording import Divergence
 from host_learner.search import SearchConfig
-from host_learner.session import Session
+from host_learner.session import Session, SessionError
 from host_learner.treadmill_config import TreadmillConfig
 from host_learner.treadmill_session import SessionRequest, default_root, open_treadmill_session
 from protocol.cli_args import non_negative_int, number, positive_float, positive_int, seed_int
@@ -165,10 +166,14 @@ def run_session(client: RigClient, args: argparse.Namespace, reporter: Reporter)
     from host_learner.treadmill import live_experiment  # torch, only once the daemon answered
 
     experiment = live_experiment(client, session, config, reporter)
-    if args.babble_only:
-        experiment.babble()
-        return session
-    state = experiment.run()
+    try:
+        if args.babble_only:
+            experiment.babble()
+            return session
+        state = experiment.run()
+    except Divergence as exc:
+        raise SessionError(f"{session.root} cannot be resumed: recomputing its record, {exc} "
+                           f"(`g2p replay {session.root}` shows the same)") from None
     crossed = f"crossed {config.search.threshold_mm:g} mm at attempt {state.crossed_at}" \
         if state.crossed_at else "never crossed the threshold"
     reporter.line(f"{state.phase}: {state.attempts} attempts, {crossed}, best "
