@@ -76,14 +76,16 @@ class LiveRig:
         self.offered = session.meta["hello"].get("features", {})
 
     def run(self, request: RunRequest) -> Answer:
-        """Run until a run of the step completes (or once, without `retry`).
+        """Run until a run of the step completes (or once, without `retry`: a replay of the
+        best is evaluated as it ends, under its one run_id).
 
         Faults count against max_fault_retries (a resume adds none). A run this host
         aborted on Ctrl-C/SIGTERM (an `interrupted` event) is re-sent first — it may have
         completed — and, if it did not, replaced without counting as a fault.
         """
         t0 = time.monotonic()
-        options = scene_option(self.offered, request.scene)
+        if not request.retry:
+            return Answer(self._once(request, request.run_id), 0, time.monotonic() - t0)
         tries = [e for e in self.session.events()
                  if e["kind"] in ("fault", "interrupted") and e.get("attempt") == request.step]
         faults = [e for e in tries if e["kind"] == "fault"]
@@ -95,13 +97,11 @@ class LiveRig:
                                    f"{faults[-1]['run_id']} {describe_end(faults[-1])}")
             run_id = request.run_id if suffix == 0 else f"{request.run_id}-r{suffix}"
             try:
-                result = self.client.run(run_id, request.activations, options=options,
-                                         rate_hz=self.rate_hz,
-                                         progress=lambda d, n: self.report.bar(request.label, d, n))
+                result = self._once(request, run_id)
             except KeyboardInterrupt:
                 self.session.append_event("interrupted", attempt=request.step, run_id=run_id)
                 raise
-            if result.state == "complete" or not request.retry:
+            if result.state == "complete":
                 return Answer(result, len(faults), time.monotonic() - t0)
             fault = result.summary.get("fault") or {}
             event = {"state": result.state, "fault": fault, "message": result.summary.get("message")}
@@ -111,11 +111,18 @@ class LiveRig:
             self.report.line(f"{request.label}: run {run_id} {describe_end(event)}; retrying")
             suffix += 1
 
+    def _once(self, request: RunRequest, run_id: str) -> RunResult:
+        """One run of the request under `run_id` (re-sent, the daemon answers a run it has)."""
+        return self.client.run(run_id, request.activations,
+                               options=scene_option(self.offered, request.scene),
+                               rate_hz=self.rate_hz,
+                               progress=lambda d, n: self.report.bar(request.label, d, n))
+
 
 #: Largest difference between recomputed and recorded activations a resume accepts: the
 #: map's output, recomputed through a stored map by another torch or BLAS build, may round
-#: differently in the last bits (1e-9 is a millionth of the finest PWM step). `g2p replay`
-#: accepts none.
+#: differently in the last bits, some 1e-16; 1e-9 is far below any step a motor driver
+#: resolves. `g2p replay` accepts none.
 RESUME_ATOL = 1e-9
 
 
