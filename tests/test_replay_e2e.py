@@ -190,5 +190,8 @@ def test_sessions_lists_each_with_its_headline(
     assert rows["broken"]["state"] == "unreadable" and "corrupt" in rows["broken"]["error"]
     status, out, _ = g2p(capsys, "sessions", str(folder))
     assert status == 0 and "finished" in out and "running" in out and "unreadable" in out
+    status, out, _ = g2p(capsys, "replay", str(running))  # matches as far as it goes
+    assert status == 0 and "every decision of 2 attempts matches" in out
+    assert "the recording ends after attempt 2" in out
     status, _, err = g2p(capsys, "sessions", str(tmp_path / "nowhere"))
     assert status == 1 and "does not exist" in err

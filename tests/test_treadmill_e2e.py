@@ -164,6 +164,10 @@ def test_a_babble_session_is_reused_with_its_pairing(sim: LocalDaemon, tmp_path:
     assert events[0]["imported_from"] == str(source) and events[0]["run_id"] == "bab-babble"
     assert (reuse / "maps" / "map-0000.pt").read_bytes() == (source / "maps" / "map-0000.pt").read_bytes()
     assert len(attempts(reuse)) == 4
+    replay = subprocess.run(g2p("replay", str(reuse), "--json"), capture_output=True, text=True,
+                            timeout=300)  # the imported babble recomputed from the source's seed
+    assert replay.returncode == 0, replay.stdout + replay.stderr
+    assert json.loads(replay.stdout)["attempts_matched"] == 4
     before = (reuse / "events.jsonl").read_bytes()
     out = subprocess.run(g2p("treadmill", *rig_args(sim), "--session", str(reuse), "--resume",
                              "--lag-ticks", "2", *SHORT), capture_output=True, text=True, timeout=60)
