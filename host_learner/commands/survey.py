@@ -1,11 +1,5 @@
-"""`g2p reward-survey`: how often random feature vectors cross the threshold with a fixed map.
-
-This is the calibration check of the simulated rig (docs/calibration.md): with the
-babble-only map, uniform random features in [0.1, 1] should cross 64 mm in a few
-per cent of attempts, and good attempts should reach hundreds of mm — then the
-paper's threshold and σ schedule mean on the simulated rig what they meant on
-the real one. The map is not refined between attempts.
-"""
+"""`g2p reward-survey`: how often random feature vectors cross the threshold with a fixed
+map (host_learner/reward_survey.py; the calibration check of docs/calibration.md)."""
 
 from __future__ import annotations
 
@@ -14,12 +8,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from host_learner.client import scene_option
 from host_learner.commands.rig_args import add_rig_args, connect
 from host_learner.commands.treadmill import add_cycle_args, cycle_from_args
-from host_learner.errors import LearnerError
 from host_learner.progress import Reporter
 from host_learner.session import Session
 from protocol.cli_args import positive_int, seed_int
@@ -46,49 +36,15 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # scipy and torch are imported here, not at start-up, so `g2p --help` stays quick
-    from host_learner.cycle_shape import N_SPOKES
-    from host_learner.search import SearchConfig
-    from host_learner.trajectory import JointRange, attempt_activations
+    from host_learner.reward_survey import reward_survey
     from host_learner.treadmill_config import TreadmillConfig
 
     session = Session.open(args.session)
-    config = TreadmillConfig.from_dict(session.meta["config"])
-    shape = cycle_from_args(args, config.cycle)
-    inverse_map = session.load_map(0)
-    babble_map = next((e for e in session.events() if e["kind"] == "babble_map"), None)
-    if babble_map is None:
-        raise LearnerError(f"{session.events_path}: no babble-only map in this session")
-    joint_range = JointRange.from_dict(babble_map["joint_range"])
-    search = SearchConfig()
-    rng = np.random.default_rng(args.seed)
-    report = Reporter()
-    rewards, powers = [], []
-    # run_ids are fixed by session and seed: the same command re-fetches the runs already done
-    args.resume_command = ["g2p", *args.argv]
+    shape = cycle_from_args(args, TreadmillConfig.from_dict(session.meta["config"]).cycle)
+    args.resume_command = ["g2p", *args.argv]  # the same command re-fetches the runs done
     with connect(args) as client:
-        options = scene_option(client.hello()["features"], config.scene)
-        for i in range(args.n):
-            features = rng.uniform(search.low, search.high, N_SPOKES)
-            acts = attempt_activations(features, inverse_map, joint_range, config.rate_hz, config.cycles,
-                                       shape)
-            result = client.run(f"{session.name}-survey{args.seed}-{i:04d}", acts, options=options)
-            rewards.append(result.reward_mm)
-            powers.append(result.mean_power_w)
-            report.bar("survey", i + 1, args.n)
-    r = np.asarray(rewards)
-    figures = {
-        "n": args.n,
-        "seed": args.seed,
-        "threshold_mm": search.threshold_mm,
-        "crossing_fraction": float(np.mean(r >= search.threshold_mm)),
-        "reward_mm_quantiles": {q: float(np.percentile(r, q)) for q in (5, 25, 50, 75, 95)},
-        "reward_mm_max": float(r.max()),
-        "reward_mm_min": float(r.min()),
-        "mean_power_w_median": float(np.median(powers)),
-        "cycle": shape.to_dict(),
-        "rig": session.meta["hello"].get("rig"),
-        "rig_config_hash": session.meta["hello"].get("rig_config_hash"),
-    }
+        figures = reward_survey(client, session, shape, n=args.n, seed=args.seed,
+                                reporter=Reporter())
     text = json.dumps(figures, indent=1)
     print(text)
     if args.out:
