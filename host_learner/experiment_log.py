@@ -140,10 +140,10 @@ class SessionLog:
     def finished(self, state: SearchState) -> None:
         fields = {"state": state.to_dict(), "attempts": state.attempts,
                   "best_reward_mm": state.best_reward_mm}
-        if self._recorded("the end", self.recording.finished, fields):
-            return
-        self.session.append_event("finished", **fields)
-        self._derived()
+        if not self._recorded("the end", self.recording.finished, fields):
+            self.session.append_event("finished", **fields)
+        if self.write:  # a session recorded before attempts.csv existed gets one too
+            self._derived()
 
     # -- internals -------------------------------------------------------------------
 
