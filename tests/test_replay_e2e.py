@@ -195,3 +195,20 @@ def test_sessions_lists_each_with_its_headline(
     assert "the recording ends after attempt 2" in out
     status, _, err = g2p(capsys, "sessions", str(tmp_path / "nowhere"))
     assert status == 1 and "does not exist" in err
+
+
+def test_a_run_whose_requested_activations_differ_does_not_answer(
+        recorded: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    session = copy_of(recorded, tmp_path)
+    run_id = attempt_events(session)[1]["run_id"]
+    target = session / "runs" / f"{run_id}.csv"
+    lines = target.read_text().splitlines(keepends=True)
+    column = lines[0].strip().split(",").index("req_m0")
+    fields = lines[5].rstrip("\n").split(",")
+    fields[column] = repr(float(fields[column]) + 1e-12)
+    lines[5] = ",".join(fields) + "\n"
+    target.write_text("".join(lines))
+    status, out, _ = g2p(capsys, "replay", str(session), "--json")
+    assert status == 1
+    divergence = json.loads(out)["divergence"]
+    assert (divergence["step"], divergence["field"]) == ("attempt 2", "activations")
