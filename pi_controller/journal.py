@@ -68,7 +68,7 @@ class RunRecord:
 
     run_id: str
     meta: dict[str, Any]
-    rows: int = 0
+    n_rows: int = 0  #: rows of a finished run (the summary's count); 0 while it runs
     summary: dict[str, Any] | None = None
     fetched: bool = False
     memory: MemoryCopy | None = None  #: set while this run is held in memory only
@@ -130,12 +130,12 @@ class Journal:
             summary_path = folder / "summary.json"
             if summary_path.is_file():
                 record.summary = json.loads(summary_path.read_text())
-                record.rows = int(record.summary["rows"])
+                record.n_rows = int(record.summary["rows"])
             else:
                 record.summary = self._recover(folder)
-                record.rows = int(record.summary["rows"])
+                record.n_rows = int(record.summary["rows"])
                 log.warning("journal: run %s was interrupted; %d rows kept, marked incomplete",
-                            folder.name, record.rows)
+                            folder.name, record.n_rows)
             self.records[record.run_id] = record
 
     def _recover(self, folder: Path) -> dict[str, Any]:
@@ -238,7 +238,7 @@ class Journal:
         written) or when the disk refuses the summary, the record is kept in memory and
         written out by `check_writable` once the disk takes it again."""
         record.summary = summary
-        record.rows = int(summary["rows"])
+        record.n_rows = int(summary["rows"])
         if memory is None:
             try:
                 _write_json_atomic(self.runs_dir / record.run_id / "summary.json", summary)
@@ -253,7 +253,7 @@ class Journal:
         folder = self.runs_dir / record.run_id
         try:
             requested = np.load(folder / "activations.npy", allow_pickle=False)
-            rows = self._read_rows(folder)[: record.rows]
+            rows = self._read_rows(folder)[: record.n_rows]
         except (OSError, ValueError):
             requested, rows = np.zeros((0, 3)), np.zeros(0, dtype=ROW_DTYPE)
         return requested, rows
@@ -280,9 +280,9 @@ class Journal:
             raise JournalError(f"journal {self.root} cannot be written: {exc}") from exc
         for record in [r for r in self.records.values() if r.memory is not None]:
             assert record.memory is not None and record.summary is not None
-            if len(record.memory.rows) < record.rows:  # its folder could not be read back before
+            if len(record.memory.rows) < record.n_rows:  # its folder could not be read back before
                 record.memory = MemoryCopy(*self._read_back(record))
-                if len(record.memory.rows) < record.rows:
+                if len(record.memory.rows) < record.n_rows:
                     raise JournalError(f"journal {self.root}: run {record.run_id}'s rows cannot be "
                                        "read back; its folder is left as it is")
             try:
@@ -343,7 +343,8 @@ class RowWriter(threading.Thread):
     what an open file hides: that rows.bin still has a name (its folder was not removed)
     and that its folder still takes writes (the summary goes there). On the first failure
     it records `error` and calls `on_error` at once, so the run stops within a tick.
-    `written` is the number of rows on disk.
+    `written` is the number of rows on disk: written by this thread only, read by the
+    main thread (an int that only grows; a stale read under-counts).
     """
 
     def __init__(self, journal: Journal, record: RunRecord, rows: np.ndarray,
@@ -381,7 +382,6 @@ class RowWriter(threading.Thread):
                         os.fsync(fh.fileno())
                         self._check_still_there(fh)
                         self.written = ready
-                        self.record.rows = ready
         except BaseException as exc:  # reported by the daemon in the run summary
             self.error = exc
             log.error("journal writer for %s failed: %s", self.record.run_id, exc)

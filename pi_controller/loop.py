@@ -24,6 +24,7 @@ import numpy as np
 from pi_controller.clock import Clock
 from pi_controller.errors import RigError, RigFault
 from pi_controller.rig import Rig, Sample
+from pi_controller.run_plan import RunPlan
 from pi_controller.safety import SafetyGuard
 from protocol.columns import (
     APPLIED,
@@ -45,25 +46,11 @@ DONE = -1
 
 
 @dataclass
-class RunPlan:
-    """Everything the loop needs for one run; activations already validated and clamped."""
-
-    run_id: str
-    requested: np.ndarray  #: N×3 as sent by the host
-    applied: np.ndarray  #: N×3 after the clamp
-    clamped: np.ndarray  #: (N,) bool, True where a value was clamped
-    rate_hz: float
-    idle_tension: float  #: activation held outside the sequence
-    settle_ticks: int = 0  #: ticks held at idle tension before the sequence (not read, not logged)
-    late_tolerance_ms: float = 2.0  #: a tick starting later than this is flagged late
-
-
-@dataclass
 class LoopResult:
     """How the loop ended. `state` is complete, aborted or faulted."""
 
     state: str
-    rows: int
+    n_rows: int  #: rows the loop logged
     fault_code: str | None = None
     message: str | None = None
     started_ns: int = 0

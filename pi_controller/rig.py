@@ -10,6 +10,7 @@ so a run is deterministic whatever clock paces the loop.
 from __future__ import annotations
 
 import abc
+import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -17,13 +18,11 @@ from typing import Any, Self
 
 import numpy as np
 
-from pi_controller.errors import RunRefused
 from protocol.columns import (
     FLAG_HIP_INVALID,
     FLAG_KNEE_INVALID,
     FLAG_OVERCURRENT,
     FLAG_POWER_INVALID,
-    FLAG_TREADMILL_INVALID,
 )
 
 N_MOTORS = 3
@@ -53,10 +52,6 @@ class Sample:
     @property
     def knee_ok(self) -> bool:
         return not self.flags & FLAG_KNEE_INVALID
-
-    @property
-    def treadmill_ok(self) -> bool:
-        return not self.flags & FLAG_TREADMILL_INVALID
 
     @property
     def power_ok(self) -> bool:
@@ -91,18 +86,12 @@ class RigCapabilities:
     max_rate_hz: float = 500.0
     features: Mapping[str, FeatureSpec] = field(default_factory=dict)
 
-    def check_run(self, options: Mapping[str, Any], rate_hz: float) -> None:
-        """Refuse (RunRefused naming the field) a rate outside the range or an option
-        that is not one of the features."""
-        if not self.min_rate_hz <= rate_hz <= self.max_rate_hz:
-            raise RunRefused(
-                f"rate_hz: {rate_hz} Hz is outside {self.min_rate_hz}..{self.max_rate_hz} Hz",
-                field="rate_hz",
-            )
-        unknown = sorted(set(options) - set(self.features))
-        if unknown:
-            raise RunRefused(f"{unknown[0]}: the {self.name} rig has no such feature",
-                             field=unknown[0])
+
+def run_rng(seed: int, run_id: str) -> np.random.Generator:
+    """The noise stream of one run of a simulated rig: the same for the same seed and run_id
+    in every process (Python's `hash()` is salted per process, so sha256 of the run_id)."""
+    run_key = int.from_bytes(hashlib.sha256(run_id.encode()).digest()[:8], "little")
+    return np.random.default_rng([seed, run_key])
 
 
 class Rig(abc.ABC):
@@ -118,8 +107,10 @@ class Rig(abc.ABC):
     ) -> None:
         """Prepare a run of `activations` (N×3, already validated and clamped) at `rate_hz`.
 
-        `options` holds only advertised features. Raises `RunRefused` naming the
-        field when the rig cannot do it; nothing moves before this returns.
+        The run was planned by `pi_controller.run_plan.plan_run`: `rate_hz` is within the
+        capabilities' range and `options` holds only advertised features, each of its kind
+        and among its choices. The rig checks only what that cannot: the values of its own
+        features (raising `RunRefused` naming the feature). Nothing moves before this returns.
         """
 
     @abc.abstractmethod

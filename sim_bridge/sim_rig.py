@@ -26,7 +26,6 @@ since.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import numbers
 import time
@@ -41,7 +40,7 @@ import numpy as np
 from pi_controller.drivers.pwm import activation_to_duty
 from pi_controller.errors import ConfigError, RigFault, RunRefused
 from pi_controller.faults import FaultSpec, active_faults, parse_faults
-from pi_controller.rig import N_MOTORS, FeatureSpec, Rig, RigCapabilities, Sample
+from pi_controller.rig import N_MOTORS, FeatureSpec, Rig, RigCapabilities, Sample, run_rng
 from pi_controller.units import amt203_counts_to_deg, amt203_deg_to_counts
 from protocol.columns import (
     FLAG_HIP_INVALID,
@@ -162,16 +161,8 @@ class SimRig(Rig):
     ) -> None:
         self._check_open()
         steps = self._steps_per_tick(rate_hz)
-        self._caps.check_run(options, rate_hz)
         scene = options.get("scene", self._default_scene)
-        if scene not in SCENES:
-            raise RunRefused(f"scene: must be one of {list(SCENES)}, got {scene!r}", field="scene")
         continue_state = options.get("continue_state", False)
-        if not isinstance(continue_state, bool):
-            raise RunRefused(
-                f"continue_state: must be true or false, got {continue_state!r}",
-                field="continue_state",
-            )
         if continue_state and self._last_scene not in (None, scene):
             raise RunRefused(
                 f"continue_state: the previous run was in the {self._last_scene} scene; "
@@ -208,7 +199,7 @@ class SimRig(Rig):
             perturbation=perturbation,
             steps_num=steps.numerator,
             steps_den=steps.denominator,
-            rng=np.random.default_rng([self._seed, _stable_hash(run_id)]),
+            rng=run_rng(self._seed, run_id),
             warnings=warnings,
             belt_start_count=math.floor(data.qpos[self._qadr[2]] / self._count_m),
             last_deg=[amt203_counts_to_deg(amt203_deg_to_counts(math.degrees(x))) for x in q],
@@ -349,20 +340,8 @@ class SimRig(Rig):
         )
 
     def _steps_per_tick(self, rate_hz: float) -> Fraction:
-        """Physics steps per tick period as an exact fraction; RunRefused on a bad rate."""
-        if isinstance(rate_hz, bool) or not isinstance(rate_hz, numbers.Real) or not (
-            math.isfinite(rate_hz) and rate_hz > 0
-        ):
-            raise RunRefused(f"rate_hz: {rate_hz!r} has no representable tick period",
-                             field="rate_hz")
-        caps = self._caps
-        if not caps.min_rate_hz <= rate_hz <= caps.max_rate_hz:
-            raise RunRefused(
-                f"rate_hz: {rate_hz} Hz is outside {caps.min_rate_hz}..{caps.max_rate_hz} Hz "
-                f"(a tick must span at least {MIN_STEPS_PER_TICK} physics steps of "
-                f"{self.params.timestep_s} s)",
-                field="rate_hz",
-            )
+        """Physics steps per tick period as an exact fraction (the rate is within the
+        capabilities' range: a tick spans at least MIN_STEPS_PER_TICK steps)."""
         # Decimal values as written (78.0 Hz, 0.001 s), not their binary approximations, so
         # that tick boundaries falling on a whole step land exactly on it.
         return 1 / (Fraction(repr(float(rate_hz))) * Fraction(repr(self.params.timestep_s)))
@@ -412,7 +391,3 @@ class SimRig(Rig):
         if self._closed:
             raise RuntimeError("the sim rig is closed")
 
-
-def _stable_hash(text: str) -> int:
-    """A process-independent integer from a string (Python's hash() is salted per process)."""
-    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little")

@@ -12,16 +12,28 @@ import math
 import numpy as np
 import pytest
 
-from pi_controller.errors import RunRefused
+from pi_controller.config import RunLimits
 from pi_controller.rig import Rig, RigCapabilities, Sample
+from pi_controller.run_plan import RunPlan, plan_run
+from protocol.errors import ErrorCode, ProtocolError
 
 RATE_HZ = 78.0
+
+#: Run limits wider than any rig's, so that a plan checks the rig's own range and features.
+WIDE_LIMITS = RunLimits(min_rate_hz=1e-3, max_rate_hz=1e6)
 
 
 def babble(n: int, seed: int = 0) -> np.ndarray:
     """A short clamped babble (activations in [0.15, 1])."""
     rng = np.random.default_rng(seed)
     return rng.uniform(0.15, 1.0, size=(n, 3))
+
+
+def plan_on(rig: Rig, rate_hz: float = RATE_HZ, options: dict | None = None) -> RunPlan:
+    """The daemon's plan of a short babble on `rig` (ProtocolError if it is refused)."""
+    body = {"run_id": "contract-plan", "activations": babble(5), "rate_hz": rate_hz,
+            "options": options or {}}
+    return plan_run(body, WIDE_LIMITS, rig.capabilities())
 
 
 def run_ticks(rig: Rig, activations: np.ndarray, run_id: str = "contract-1",
@@ -85,16 +97,18 @@ class RigContract:
         second = run_ticks(rig, babble(10), "contract-b")
         assert len(first) == len(second) == 10
 
-    def test_refuses_a_rate_it_cannot_honour(self, rig: Rig) -> None:
+    def test_a_rate_it_cannot_honour_is_refused_by_the_plan(self, rig: Rig) -> None:
         caps = rig.capabilities()
-        with pytest.raises(RunRefused) as info:
-            rig.begin_run("contract-rate", babble(5), {}, caps.max_rate_hz * 10)
-        assert info.value.field == "rate_hz"
+        with pytest.raises(ProtocolError) as info:
+            plan_on(rig, caps.max_rate_hz * 10)
+        assert info.value.code == ErrorCode.BAD_RATE
+        assert info.value.details["max_rate_hz"] == caps.max_rate_hz
 
-    def test_refuses_an_unknown_option(self, rig: Rig) -> None:
-        with pytest.raises(RunRefused) as info:
-            rig.begin_run("contract-opt", babble(5), {"no_such_feature": 1}, RATE_HZ)
-        assert info.value.field == "no_such_feature"
+    def test_an_unknown_option_is_refused_by_the_plan(self, rig: Rig) -> None:
+        with pytest.raises(ProtocolError) as info:
+            plan_on(rig, options={"no_such_feature": 1})
+        assert info.value.code == ErrorCode.UNSUPPORTED_FEATURE
+        assert info.value.details["option"] == "no_such_feature"
 
     def test_close_twice_and_context_manager(self, rig: Rig) -> None:
         with rig as entered:

@@ -37,7 +37,7 @@ def test_restart_recovers_a_crashed_run_and_truncates_a_partial_row(tmp_path: Pa
         fh.write(b"\x01" * 17)  # half a row, as a crash mid-write leaves it
     reopened = Journal(tmp_path)
     record = reopened.get("crashed")
-    assert record is not None and record.state == "incomplete" and record.rows == 20
+    assert record is not None and record.state == "incomplete" and record.n_rows == 20
     assert (tmp_path / "runs" / "crashed" / "rows.bin").stat().st_size == 20 * ROW_DTYPE.itemsize
     summary = json.loads((tmp_path / "runs" / "crashed" / "summary.json").read_text())
     assert summary["fault"]["code"] == "daemon_crash" and summary["n_ticks"] == 20
@@ -96,7 +96,7 @@ def test_a_refused_summary_is_kept_in_memory_and_written_out_later(tmp_path: Pat
         make_run(journal, "r", 10, finish=False)
         record = journal.get("r")
         assert record is not None
-        record.rows = 10
+        record.n_rows = 10
         remount(root, "ro")
         journal.finish(record, summarise(journal.read_rows("r", 0, 10), "complete", {}))
         assert journal.held_in_memory == ["r"] and record.state == "complete"
@@ -109,7 +109,7 @@ def test_a_refused_summary_is_kept_in_memory_and_written_out_later(tmp_path: Pat
         assert journal.held_in_memory == []
         assert json.loads((root / "runs" / "r" / "summary.json").read_text())["rows"] == 10
         reopened = Journal(root).get("r")
-        assert reopened is not None and reopened.rows == 10 and reopened.state == "complete"
+        assert reopened is not None and reopened.n_rows == 10 and reopened.state == "complete"
 
 
 def test_a_removed_journal_is_reported_and_never_recreated(tmp_path: Path) -> None:

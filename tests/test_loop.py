@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from pi_controller.clock import VirtualClock
-from pi_controller.loop import DONE, RunPlan, run_loop
+from pi_controller.loop import DONE, run_loop
 from pi_controller.rig import Rig
 from pi_controller.rigs import create_rig
 from pi_controller.rigs.fake import FakeRig
+from pi_controller.run_plan import RunPlan
 from pi_controller.safety import SafetyGuard, SafetyLimits, clamp
 from protocol.columns import FLAG_CLAMPED, FLAG_FAULT, FLAG_LATE, FLAG_OVERCURRENT, FLAG_OVERRUN, empty_rows
 
@@ -52,14 +53,14 @@ def execute(rig: Rig, clock: VirtualClock, plan: RunPlan, stop: threading.Event 
     items = []
     while not q.empty():
         items.append(q.get())
-    return result, rows[: result.rows], items
+    return result, rows[: result.n_rows], items
 
 
 def test_ticks_land_on_the_grid() -> None:
     clock = VirtualClock(start_ns=5_000)
     acts = np.full((100, 3), 0.5)
     result, rows, items = execute(create_rig("fake"), clock, plan_for(acts))
-    assert result.state == "complete" and result.rows == 100
+    assert result.state == "complete" and result.n_rows == 100
     assert items == [*range(100), DONE]
     expected = np.round(np.arange(100) * PERIOD_NS) / 1e9
     np.testing.assert_allclose(rows["t_start_s"], expected, atol=1e-12)
@@ -110,7 +111,7 @@ def test_settle_phase_runs_before_the_sequence_unlogged() -> None:
     result, rows, _ = execute(rig, clock, plan_for(np.full((10, 3), 0.5), settle_ticks=39))
     assert rig.reads == 10
     assert rig.log[0] == "idle 0.15"  # held at idle tension first
-    assert result.rows == 10
+    assert result.n_rows == 10
     assert rows["t_start_s"][0] == 0.0  # times count from the first sequence tick
     assert result.started_ns == round(39 * PERIOD_NS)
 
@@ -137,7 +138,7 @@ def test_abort_mid_run_stops_between_ticks_and_idles() -> None:
     rig.drive = drive  # type: ignore[method-assign]
     result, rows, items = execute(rig, clock, plan_for(np.full((100, 3), 0.7)), stop)
     assert result.state == "aborted"
-    assert result.rows == 25
+    assert result.n_rows == 25
     assert items[-1] == DONE
     assert rig.log == ["idle 0.15"]
     np.testing.assert_array_equal(rig.duties, [0.15, 0.15, 0.15])
@@ -154,7 +155,7 @@ def test_fault_aborts_and_idles() -> None:
     result = run_loop(rig, clock, plan, rows, queue.SimpleQueue(), threading.Event(),
                       SafetyGuard(SafetyLimits()))
     assert result.state == "faulted" and result.fault_code == "overcurrent"
-    assert result.rows == 8  # ticks 0-6, then tick 7, whose reading caused the fault
+    assert result.n_rows == 8  # ticks 0-6, then tick 7, whose reading caused the fault
     assert rig.log == ["idle 0.15"]
     last = rows[7]
     assert last["tick"] == 7 and last["flags"] & FLAG_FAULT and last["flags"] & FLAG_OVERCURRENT

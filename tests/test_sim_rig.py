@@ -21,9 +21,10 @@ from protocol.columns import (
     FLAG_OVERCURRENT,
     FLAG_POWER_INVALID,
 )
+from protocol.errors import ErrorCode, ProtocolError
 from sim_bridge.params import SimParams
 from sim_bridge.sim_rig import SimRig
-from tests.rig_contract import RATE_HZ, RigContract, babble, run_ticks
+from tests.rig_contract import RATE_HZ, RigContract, babble, plan_on, run_ticks
 
 
 @pytest.fixture
@@ -239,17 +240,31 @@ def test_bad_config_names_the_key(config: dict, key: str) -> None:
 
 
 @pytest.mark.parametrize("rate_hz", [500.1, 1000.0, 0.5, 0.0, -78.0, math.nan, math.inf])
-def test_refuses_rates_it_cannot_honour(rig: Rig, rate_hz: float) -> None:
-    with pytest.raises(RunRefused) as info:
-        rig.begin_run("rate", babble(5), {}, rate_hz)
-    assert info.value.field == "rate_hz"
+def test_rates_it_cannot_honour_are_refused_by_the_plan(rig: Rig, rate_hz: float) -> None:
+    with pytest.raises(ProtocolError) as info:
+        plan_on(rig, rate_hz)
+    assert info.value.code == ErrorCode.BAD_RATE
+    assert (info.value.details["min_rate_hz"], info.value.details["max_rate_hz"]) == (1.0, 500.0)
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"scene": "moon"}, r"options\.scene: 'moon' is not one of \['treadmill', 'air'\]"),
+        ({"continue_state": "yes"}, r"options\.continue_state: must be bool, got str"),
+    ],
+)
+def test_option_kinds_and_choices_are_refused_by_the_plan(rig: Rig, options: dict,
+                                                          message: str) -> None:
+    with pytest.raises(ProtocolError, match=message) as info:
+        plan_on(rig, options=options)
+    assert info.value.code == ErrorCode.BAD_OPTION
+    assert info.value.details["option"] == next(iter(options))
 
 
 @pytest.mark.parametrize(
     ("options", "field", "message"),
     [
-        ({"scene": "moon"}, "scene", "scene: must be one of"),
-        ({"continue_state": "yes"}, "continue_state", "continue_state: must be true or false"),
         ({"perturbation": {"tick": 25000, "direction_deg": 0.0, "impulse_ns": 0.1}},
          "perturbation", r"perturbation\.tick: 25000 is outside the run \(0\.\.23399\)"),
         ({"perturbation": {"tick": -1, "direction_deg": 0.0, "impulse_ns": 0.1}},

@@ -9,7 +9,6 @@ for the physics (that is the MuJoCo `sim` rig).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import time
@@ -21,7 +20,7 @@ import numpy as np
 
 from pi_controller.errors import ConfigError, RunRefused
 from pi_controller.faults import FaultSpec, active_faults, parse_faults
-from pi_controller.rig import FeatureSpec, Rig, RigCapabilities, Sample
+from pi_controller.rig import FeatureSpec, Rig, RigCapabilities, Sample, run_rng
 from pi_controller.units import amt203_counts_to_deg, amt203_deg_to_counts
 from protocol.columns import (
     FLAG_HIP_INVALID,
@@ -124,7 +123,6 @@ class FakeRig(Rig):
     def begin_run(
         self, run_id: str, activations: np.ndarray, options: Mapping[str, Any], rate_hz: float
     ) -> None:
-        self.capabilities().check_run(options, rate_hz)
         try:
             run_faults = parse_faults(options.get("fault"), "fault")
         except ConfigError as exc:
@@ -132,7 +130,7 @@ class FakeRig(Rig):
         self._run_faults = self._config_faults + run_faults
         self._period_s = 1.0 / rate_hz
         self._tick = 0
-        self._rng = np.random.default_rng([self._seed, _stable_hash(run_id)])
+        self._rng = run_rng(self._seed, run_id)
         self._treadmill_mm = 0.0
 
     def read(self) -> Sample:
@@ -227,7 +225,3 @@ class FakeRig(Rig):
         q1, q2 = np.radians(self._q_deg)
         return float(self._params.thigh_mm * math.cos(q1) + self._params.shank_mm * math.cos(q1 + q2))
 
-
-def _stable_hash(text: str) -> int:
-    """A process-independent integer from a string (Python's hash() is salted per process)."""
-    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little")

@@ -218,7 +218,6 @@ class HardwareRig(Rig):
         self, run_id: str, activations: np.ndarray, options: Mapping[str, Any], rate_hz: float
     ) -> None:
         """Zero the treadmill position and start a fresh energy interval."""
-        self.capabilities().check_run(options, rate_hz)
         self._treadmill.reset()
         self._take_power()
 
