@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from host_learner import reward
 from host_learner.errors import LearnerError
 from protocol.columns import COLUMN_NAMES
 from protocol.endpoints import Endpoint
@@ -53,7 +54,8 @@ class RunResult:
 
     @property
     def reward_mm(self) -> float:
-        return float(self.summary["reward_mm"])
+        """The G2P reward of the run (`host_learner.reward`), mm."""
+        return reward.reward_mm(self.summary)
 
     @property
     def mean_power_w(self) -> float:

@@ -83,14 +83,17 @@ class RunRecord:
 
 
 def summarise(rows: np.ndarray, result_state: str, extra: dict[str, Any]) -> dict[str, Any]:
-    """The run summary: reward (mm, backward positive), mean power (W), energy (J) and extra."""
+    """The run summary: belt travel (mm, backward positive), mean power (W), energy (J) and
+    extra. `reward_mm` repeats the belt travel for version-1 clients (docs/protocol.md §6.3)."""
     n = len(rows)
     energy = [float(rows[e].sum()) for e in ENERGY] if n else [0.0, 0.0, 0.0]
     duration = float(rows["t_end_s"][-1]) if n else 0.0
+    belt_travel_mm = float(rows["treadmill_mm"][-1]) if n else 0.0
     return {
         "state": result_state,
         "rows": n,
-        "reward_mm": float(rows["treadmill_mm"][-1]) if n else 0.0,
+        "belt_travel_mm": belt_travel_mm,
+        "reward_mm": belt_travel_mm,
         "energy_j": float(sum(energy)),
         "energy_per_motor_j": energy,
         "mean_power_w": float(sum(energy) / duration) if duration > 0 else 0.0,

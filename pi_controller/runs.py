@@ -286,7 +286,7 @@ class RunLifecycle:
         self.outputs = Outputs.OFF if off else Outputs.IDLE
         self.idle_since = time.monotonic()
         event(log, "run ended", event="run_end", run_id=active.record.run_id, state=state,
-              rows=n_rows, reward_mm=summary["reward_mm"], fault=fault,
+              rows=n_rows, belt_travel_mm=summary["belt_travel_mm"], fault=fault,
               outputs=str(self.outputs), timing=result.timing,
               in_memory=active.record.memory is not None)
         try:

@@ -67,7 +67,7 @@ def test_run_poll_fetch(daemon: DaemonProcess) -> None:
     applied = np.stack([columns[f"act_m{m}"] for m in range(3)], 1)
     np.testing.assert_array_equal(applied, np.clip(seq, 0.15, 1.0))
     assert last["summary"]["clamped_ticks"] == int(np.any(seq < 0.15, axis=1).sum())
-    assert last["summary"]["reward_mm"] == pytest.approx(columns["treadmill_mm"][-1])
+    assert last["summary"]["belt_travel_mm"] == pytest.approx(columns["treadmill_mm"][-1])
     runs = client.request("list_runs").body["runs"]
     assert [(r["run_id"], r["state"], r["fetched"]) for r in runs] == [("s1-run1", "complete", True)]
 

@@ -114,7 +114,8 @@ def test_a_run_is_fetched_in_pages(daemon: InProcessDaemon) -> None:
     np.testing.assert_array_equal(applied, np.clip(seq, 0.15, 1.0))
     summary = final["summary"]
     assert summary["clamped_ticks"] == int(np.any(seq < 0.15, axis=1).sum())
-    assert summary["reward_mm"] == pytest.approx(columns["treadmill_mm"][-1])
+    assert summary["belt_travel_mm"] == pytest.approx(columns["treadmill_mm"][-1])
+    assert summary["reward_mm"] == summary["belt_travel_mm"]  # the deprecated name, version 1
     runs = daemon.request("list_runs")["runs"]
     assert [(r["run_id"], r["state"], r["rows"], r["fetched"]) for r in runs] == \
         [("r1", "complete", 2500, True)]

@@ -37,7 +37,7 @@ def test_five_minute_babble_is_complete_and_identical_across_processes(tmp_path:
         np.testing.assert_array_equal(result.columns["tick"], np.arange(23_400))
     for name in COLUMN_NAMES:  # the virtual clock makes even the timestamps identical
         np.testing.assert_array_equal(logs[0].columns[name], logs[1].columns[name], err_msg=name)
-    assert logs[0].summary["reward_mm"] == 0.0  # air: the belt never moves
+    assert logs[0].summary["belt_travel_mm"] == 0.0  # air: the belt never moves
     hip, knee = logs[0].columns["hip_deg"], logs[0].columns["knee_deg"]
     assert np.ptp(hip) > 60 and np.ptp(knee) > 60  # babbling explores both joints
 

@@ -67,7 +67,7 @@ def test_short_session_end_to_end(sim: LocalDaemon, tmp_path: Path) -> None:
     assert all(a["map_version"] == a["attempt"] and a["refine_epochs"] >= 1 for a in done)
     for a in done:  # every run stored losslessly and its reward is the daemon's
         log = json.loads((session_dir / "runs" / f"{a['run_id']}.json").read_text())
-        assert log["rows"] == 20 * 80 and log["summary"]["reward_mm"] == a["reward_mm"]
+        assert log["rows"] == 20 * 80 and log["summary"]["belt_travel_mm"] == a["reward_mm"]
     babble = json.loads((session_dir / "runs" / "sess-e2e-babble.json").read_text())
     assert babble["rows"] == 30 * 78
     meta = json.loads((session_dir / "session.json").read_text())
