@@ -19,7 +19,7 @@ import json
 import logging
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
@@ -62,7 +62,7 @@ class ActiveRun:
     execution: Execution  #: filled by the executing side
     writer: RowWriter  #: `written` is the journal thread's
     stream: RunStream
-    stop_reason: str = field(default="aborted on request")  #: the message if it ends aborted
+    stop_reason: str = "aborted on request"  #: the message if it ends aborted
 
 
 class RunLifecycle:
