@@ -57,12 +57,18 @@ def test_status_and_monitor_commands(tmp_path: Path) -> None:
         rig = ["--pi", daemon.endpoint, "--keys", str(keys.host_dir),
                "--pi-key", str(keys.daemon_public)]
         monitor = subprocess.Popen([sys.executable, "-m", "host_learner.cli", "monitor", *rig,
-                                    "--duration", "6", "--lines"],
+                                    "--duration", "12", "--lines"],
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(2.5)  # let the subscriber connect (late subscribers miss messages)
+        # A late subscriber misses messages: start the run only once the monitor has shown
+        # its first status line, a second after it subscribed (not after a fixed sleep,
+        # which a loaded machine outruns).
+        assert monitor.stdout is not None
+        shown = [monitor.stdout.readline() for _ in range(2)]
+        assert shown[0].startswith("telemetry from"), shown
+        assert shown[1].strip(), shown
         client = daemon.client()
         client.request("start_run", {"run_id": "m1", "activations": np.full((156, 3), 0.5)})
-        out, err = monitor.communicate(timeout=30)
+        out, err = monitor.communicate(timeout=40)
         assert monitor.returncode == 0, err
         lines = [line for line in out.splitlines() if line.startswith("run m1")]
         assert len(lines) > 10
