@@ -12,10 +12,11 @@ do not re-simulate.
 
 Rows (timed cases run side by side: for each seed our fits and the peer in turn, so load
 on the shared machine hits all of them alike; medians over the seeds):
-  lm_fit_30k            our InverseMap.fit, MapConfig defaults (the paper's LM settings;
-                        JᵀJ from MapConfig.curvature_samples training samples per epoch);
-  lm_fit_30k_exact      the same with curvature_samples=None (JᵀJ from every training
-                        sample, plain LM), for context;
+  lm_fit_30k            our InverseMap.fit, MapConfig defaults (the Gauss–Newton matrix
+                        from MapConfig.curvature_samples training samples per epoch);
+                        floor: at most FIT_FLOOR × the peer's time at a lower test MSE;
+  lm_fit_30k_exact      the same with curvature_samples=None (every training sample, plain
+                        LM); floor: at most EXACT_FLOOR × the peer's time;
   sklearn_mlp_default   MLPRegressor(hidden_layer_sizes=15, activation="logistic",
                         random_state=0), other settings default, fitted on the same
                         training split and scored on the same test split;
@@ -50,6 +51,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 from threadpoolctl import threadpool_info
 
+from bench.common import row
 from host_learner.babble import babble_sequence
 from host_learner.dataset import Accumulator, kinematics_and_activations_from_log
 from host_learner.inverse_map import InverseMap, MapConfig, TrainingRecord, split_indices
@@ -59,6 +61,7 @@ from pi_controller.config import RunLimits
 from protocol.columns import APPLIED
 from sim_bridge.sim_rig import SimRig
 
+BENCH = "inverse_map"
 RATE_HZ = 78.0
 N_BABBLE = 30_000
 BABBLE_SEED = 0
@@ -70,6 +73,8 @@ SEEDS = (0, 1, 2)
 LAG_TICKS = DEFAULT_LAG_TICKS  #: pairing of every training set here, as in a session
 ATTEMPT_FEATURES = np.array([0.9, 0.5, 0.7, 1.0, 0.3, 0.6, 0.8, 0.4, 0.7, 0.5])
 THREAD_PROBE_EPOCHS = 15
+FIT_FLOOR = 0.4  #: the default fit's time over the peer's, at most (issue #19 §4)
+EXACT_FLOOR = 1.5  #: exact LM's time over the peer's, at most
 CACHE_FORMAT = 1  #: bump when the recorded log's meaning changes
 
 
@@ -82,10 +87,10 @@ def record_on_sim(rig: SimRig, requested: np.ndarray, run_id: str) -> dict[str, 
     applied = np.clip(requested, *ACTIVATION_BAND)
     hip, knee = np.empty(len(applied)), np.empty(len(applied))
     rig.begin_run(run_id, applied, {"scene": SCENE}, RATE_HZ)
-    for tick, row in enumerate(applied):
+    for tick, activation in enumerate(applied):
         sample = rig.read()
         hip[tick], knee[tick] = sample.hip_deg, sample.knee_deg
-        rig.drive(row)
+        rig.drive(activation)
     rig.idle(ACTIVATION_BAND[0])
     rig.end_run()
     columns = {"t_start_s": np.arange(len(applied)) / RATE_HZ, "hip_deg": hip, "knee_deg": knee}
@@ -147,19 +152,6 @@ def fit_peer(kin: np.ndarray, act: np.ndarray, seed: int) -> tuple[float, int, f
         peer.fit(kin[train], act[train])
     wall = time.perf_counter() - start
     return wall, peer.n_iter_, float(np.mean((peer.predict(kin[test]) - act[test]) ** 2))
-
-
-def row(case: str, times: list[float], **extra: object) -> dict:
-    """One table row: timing statistics of `times` (s) plus `extra` fields."""
-    return {
-        "bench": "inverse_map",
-        "case": case,
-        "median_s": statistics.median(times),
-        "min_s": min(times),
-        "max_s": max(times),
-        "n": len(times),
-        **extra,
-    }
 
 
 def refinement_data(
@@ -250,20 +242,27 @@ def run() -> list[dict]:
     probe = thread_probe(kin, act)
     note = machine_note(load_start)
 
-    def lm_row(case: str, results: list[tuple[InverseMap, TrainingRecord, float]], **extra: object) -> dict:
+    def lm_row(case: str, results: list[tuple[InverseMap, TrainingRecord, float]], floor: float | None,
+               **extra: object) -> dict:
         times = [wall for _, _, wall in results]
         records = [record for _, record, _ in results]
         mse = statistics.median(record.test_mse for record in records)
         ratio = statistics.median(times) / statistics.median(peer_s)
+        check: dict[str, object] = {}
+        if floor is not None:
+            check = {
+                "floor_met": mse < peer_mse and ratio <= floor,
+                "floor": (f"≤ {floor}× scikit-learn's MLPRegressor's time at a lower test MSE (time ratio "
+                          f"{ratio:.2f}, MSE {mse:.4f} vs {peer_mse:.4f})"),
+            }
         return row(
+            BENCH,
             case,
             times,
             epochs=statistics.median(record.epochs for record in records),
             test_mse=mse,
             ratio=ratio,
-            floor_met=mse < peer_mse and ratio < 1,
-            floor=(f"lower test MSE than scikit-learn's MLPRegressor in less time (MSE {mse:.4f} "
-                   f"vs {peer_mse:.4f}, time ratio {ratio:.2f})"),
+            **check,
             per_seed_epochs=[record.epochs for record in records],
             per_seed_test_mse=[record.test_mse for record in records],
             per_seed_s=times,
@@ -279,12 +278,14 @@ def run() -> list[dict]:
         lm_row(
             "lm_fit_30k",
             fits,
+            FIT_FLOOR,
             data=f"SimRig {SCENE} scene, {N_BABBLE} ticks of babbling, {'cached' if cached else 'simulated'}",
             lag_ticks=LAG_TICKS,
             machine=note,
         ),
-        lm_row("lm_fit_30k_exact", exact_fits),
+        lm_row("lm_fit_30k_exact", exact_fits, EXACT_FLOOR),
         row(
+            BENCH,
             "sklearn_mlp_default",
             peer_s,
             epochs=statistics.median(n_iter for _, n_iter, _ in peers),
@@ -294,8 +295,9 @@ def run() -> list[dict]:
             per_seed_s=peer_s,
             blas_threads=note["sklearn_blas_threads"],
         ),
-        lm_row("lm_fit_to_peer_level", to_peer),
+        lm_row("lm_fit_to_peer_level", to_peer, None),
         row(
+            BENCH,
             "lm_refine_31.6k",
             [wall for wall, _ in refinements],
             epochs=refinements[0][1].epochs,
@@ -306,6 +308,7 @@ def run() -> list[dict]:
             curvature_samples=refinements[0][1].curvature_samples,
         ),
         row(
+            BENCH,
             "lm_epochs_2_threads",
             probe.pop("times_s"),
             epochs=THREAD_PROBE_EPOCHS,

@@ -11,22 +11,22 @@ from host_learner.errors import ConfigError
 #: Ticks by which each activation is paired with later kinematics (see
 #: `kinematics_and_activations_from_log`). A log row holds the angles read at the start of
 #: its tick and the activation applied during it, so that activation first shows in the
-#: next row's angles; the motors' tension lag (15 ms on the simulated rig, ≈ 1.2 ticks)
-#: delays it further. On the simulated rig a map fitted to attempt samples alone explains
-#: them best at 1–2 ticks (test R² 0.86, 0.93, 0.94, 0.89, 0.81 for 0–4 ticks), and
-#: refinement after every attempt makes the map worse with 0 or 1 tick, better with 2 or
-#: 3 (docs/learner.md). A real rig's lag should be measured the same way.
+#: next row's angles, and the motors' tension lag delays it further. The value is the
+#: simulated rig's, measured as docs/learner.md ("Pairing") describes; a real rig's lag
+#: is measured the same way (`g2p lag-scan`).
 DEFAULT_LAG_TICKS = 2
 
 
 @dataclass(frozen=True)
 class MapConfig:
-    """Network size and Levenberg–Marquardt settings (defaults: the paper's / MATLAB's)."""
+    """Network size and Levenberg–Marquardt settings (defaults: the paper's / MATLAB's;
+    the measurements behind the others are in docs/inverse_map.md)."""
 
     hidden: int = 15
     """Number of tanh units in the hidden layer."""
     mu: float = 1e-3
-    """Initial damping added to the diagonal of JᵀJ; reset to this at every fit or refine."""
+    """Initial damping added to the diagonal of the hidden layer's Gauss–Newton matrix;
+    reset to this at every fit or refine."""
     mu_up: float = 10.0
     """Factor applied to mu after a step that did not lower the training error."""
     mu_down: float = 0.1
@@ -34,7 +34,8 @@ class MapConfig:
     mu_max: float = 1e10
     """Training stops ("mu_max") when mu would exceed this without finding a better step."""
     min_grad: float = 1e-7
-    """Training stops ("min_grad") when ‖Jᵀe‖₂ (scaled units, summed over samples) drops below."""
+    """Training stops ("min_grad") when the hidden layer's ‖J1ᵀe‖₂ (scaled units, summed over
+    samples) drops below."""
     max_epochs: int = 1000
     """Training stops ("max_epochs") after this many accepted Levenberg–Marquardt steps."""
     max_fail: int = 6
@@ -45,23 +46,17 @@ class MapConfig:
     torch_threads: int = 1
     """torch intra-op threads while training and predicting (restored afterwards); fixed so
     that results reproduce bit for bit (at any fixed count; different counts differ in the
-    last bits). 1 by default: on the shared 2-core development machine, 2 threads made an
-    epoch 3 to 50 times slower whenever other jobs held a core (bench/bench_inverse_map.py)."""
+    last bits). 1: on a shared machine 2 threads were much slower whenever other jobs held
+    a core."""
     curvature_samples: int | None = 512
-    """Training samples the Gauss–Newton matrix JᵀJ is built from each epoch; None: all of
-    them (plain Levenberg–Marquardt, which any value ≥ n_train also gives). Each epoch takes
-    the next block of this many columns of a permutation of the training split seeded by
-    the fit's seed (a new permutation after each pass) and scales their JᵀJ by
-    n_train / curvature_samples. The gradient Jᵀe, every accept/reject test and the
-    validation stay on the whole splits, so an accepted step always lowers the true
-    training error: the sampled JᵀJ + mu·I is positive definite, its step a descent
-    direction, and raising mu eventually finds a step that descends. On 21,000 training
-    samples an epoch takes about 5 ms on one core instead of 20–25 ms; on 30,000 samples of
-    simulated babbling, fits stopped after fewer epochs (median 104 against 182 over three
-    seeds) at a test MSE about 2 % above the full JᵀJ's and 19 % below scikit-learn's
-    MLPRegressor's (bench/bench_inverse_map.py). Of 384, 512, 768 and 1,024 samples, 512
-    and 768 needed the fewest epochs over ten seeds (medians 138, 102, 98, 124); larger
-    samples give slightly lower test MSE."""
+    """Training samples the Gauss–Newton matrix is built from each epoch; None: all of them
+    (plain Levenberg–Marquardt, which any value ≥ n_train also gives). Each epoch takes the
+    next block of this many columns of a permutation of the training split seeded by the
+    fit's seed (a new permutation after each pass) and scales the matrix by n_train /
+    curvature_samples. The gradient, every accept/reject test and the validation stay on
+    the whole splits, so an accepted step always lowers the true training error: the
+    sampled matrix + mu·I is positive definite, its step a descent direction, and raising
+    mu eventually finds a step that descends."""
 
     def __post_init__(self) -> None:
         checks = (

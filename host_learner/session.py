@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import time
-from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -25,6 +23,7 @@ import numpy as np
 from host_learner.errors import LearnerError
 from host_learner.logfile import read_log_csv, write_log_csv
 from protocol.files import write_atomic
+from protocol.versions import software_versions
 
 if TYPE_CHECKING:  # torch is imported only when a map is loaded
     from host_learner.inverse_map import InverseMap
@@ -46,16 +45,6 @@ def read_json(path: Path, missing: str = "") -> Any:
         return json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise SessionError(f"{path} is corrupt: {exc}") from None
-
-
-def software_versions() -> dict[str, str]:
-    versions = {"python": platform.python_version()}
-    for dist in ("g2p-rig", "numpy", "torch", "pyzmq", "msgpack", "scipy", "mujoco"):
-        try:
-            versions[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            continue
-    return versions
 
 
 class Session:
@@ -89,7 +78,8 @@ class Session:
             "created": time.time(),
             "seed": seed,
             "config": config,
-            "software": software_versions(),
+            "software": software_versions(("g2p-rig", "numpy", "torch", "pyzmq", "msgpack", "scipy",
+                                           "mujoco")),
             "hello": hello,
         }
         (root / "runs").mkdir()

@@ -1,46 +1,43 @@
-"""The inverse map: Gauss–Newton terms, Levenberg–Marquardt (exact and sampled JᵀJ), early
-stopping, determinism, persistence."""
+"""The inverse map: the closed-form Gauss–Newton algebra against autograd, the separable
+Levenberg–Marquardt training (exact and sampled curvature), early stopping,
+determinism, persistence."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-import host_learner.inverse_map as inverse_map_module
+import host_learner.inverse_map.gauss_newton as gauss_newton_module
 from host_learner.errors import ConfigError, DataError
-from host_learner.inverse_map import (
-    InverseMap,
-    MapConfig,
-    NetShape,
-    _CurvatureSample,
-    _evaluate,
-    _Split,
-    forward,
-    gauss_newton_matrix,
-    gauss_newton_terms,
-    min_samples,
-    split_indices,
+from host_learner.inverse_map import InverseMap, MapConfig, min_samples, split_indices
+from host_learner.inverse_map.gauss_newton import (
+    CurvatureSample,
+    curvature_sums,
+    hidden_gradient,
+    project,
+    reduced_matrix,
 )
+from host_learner.inverse_map.network import NetShape, augment, forward
 from host_learner.trajectory import JointRange
 
 KIN_UNITS = np.array([30.0, 200.0, 3000.0, 40.0, 250.0, 4000.0])  # deg, deg/s, deg/s² scales
 
 
 def teacher_data(n: int, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:
-    """Samples of a known 6 → 4 → 2 tanh network, inputs in kinematics-like units and
-    outputs as activations around 0.5. Its output weights are large enough that the
-    outputs nearly span (−1, 1), so after scaling to [−1, 1] the function is (almost
-    exactly) one a 4-unit student can represent."""
+    """Samples of a known 6 → 4 → 2 network of the map's kind (tanh hidden units, linear
+    outputs), inputs in kinematics-like units and outputs as activations around 0.5: after
+    scaling to [−1, 1] the function is exactly one a 4-unit student can represent."""
     rng = np.random.default_rng(seed)
     x = rng.uniform(-1, 1, (n, 6))
     w1, b1 = rng.normal(0, 0.8, (4, 6)), rng.normal(0, 0.3, 4)
     w2, b2 = rng.normal(0, 0.8, (2, 4)), rng.normal(0, 0.2, 2)
-    outputs = np.tanh(3 * (np.tanh(x @ w1.T + b1) @ w2.T + b2))
-    return x * KIN_UNITS, 0.5 + 0.4 * outputs
+    outputs = np.tanh(x @ w1.T + b1) @ w2.T + b2
+    return x * KIN_UNITS, 0.5 + 0.1 * outputs
 
 
 def noisy_data(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -56,54 +53,112 @@ def scaled_split(inverse_map: InverseMap, kin: np.ndarray, act: np.ndarray, idx:
     s = inverse_map.scalers
     x = 2 * (torch.from_numpy(kin[idx]) - s["x_min"]) / (s["x_max"] - s["x_min"]) - 1
     t = 2 * (torch.from_numpy(act[idx]) - s["y_min"]) / (s["y_max"] - s["y_min"]) - 1
-    return torch.cat([x.T, torch.ones(1, len(idx), dtype=torch.float64)]), t.T
+    return augment(x.T), t.T
 
 
 def mse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean((a - b) ** 2))
 
 
-def random_problem(n: int, shape: NetShape, seed: int = 0) -> tuple[torch.Tensor, _Split]:
-    """Random parameters and a random scaled training split of n samples."""
+def random_problem(n: int, shape: NetShape, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Random hidden weights W1, scaled inputs with the row of ones and targets, n samples."""
     generator = torch.Generator().manual_seed(seed)
-    theta = torch.randn(shape.n_params, dtype=torch.float64, generator=generator)
-    inputs = torch.cat(
-        [torch.rand(shape.n_in, n, dtype=torch.float64, generator=generator) * 2 - 1, torch.ones(1, n)]
-    )
+    w1 = torch.randn(shape.hidden, shape.n_in + 1, dtype=torch.float64, generator=generator)
+    inputs = augment(torch.rand(shape.n_in, n, dtype=torch.float64, generator=generator) * 2 - 1)
     target = torch.rand(shape.n_out, n, dtype=torch.float64, generator=generator) * 2 - 1
-    return theta, _Split(inputs, target)
+    return w1, inputs, target
+
+
+def autograd_terms(w1: torch.Tensor, w2: torch.Tensor, inputs: torch.Tensor, target: torch.Tensor,
+                   shape: NetShape) -> tuple[torch.Tensor, torch.Tensor]:
+    """JᵀJ (P × P) and Jᵀe (P) of both layers from autograd's Jacobian of the outputs."""
+    theta = torch.cat([w1.flatten(), w2.flatten()])
+    jacobian = torch.autograd.functional.jacobian(lambda p: forward(p, inputs, shape).T.flatten(), theta)
+    residual = (target - forward(theta, inputs, shape)).T.flatten()
+    return jacobian.T @ jacobian, jacobian.T @ residual
 
 
 @pytest.mark.parametrize("chunk", [16, 1024])
-def test_gauss_newton_terms_match_autograd(monkeypatch: pytest.MonkeyPatch, chunk: int) -> None:
-    monkeypatch.setattr(inverse_map_module, "CHUNK_SAMPLES", chunk)
+def test_gauss_newton_blocks_and_reduced_system_match_autograd(
+    monkeypatch: pytest.MonkeyPatch, chunk: int
+) -> None:
+    monkeypatch.setattr(gauss_newton_module, "CHUNK_SAMPLES", chunk)
     shape = NetShape(6, 5, 3)
-    theta, split = random_problem(70, shape)
-    inputs, target = split.inputs, split.target
-    jacobian = torch.autograd.functional.jacobian(lambda p: forward(p, inputs, shape).T.flatten(), theta)
-    residual = (target - forward(theta, inputs, shape)).T.flatten()
-    jtj, jte = gauss_newton_terms(theta, inputs, target, shape)
-    torch.testing.assert_close(jtj, jacobian.T @ jacobian, rtol=1e-12, atol=1e-12)
-    torch.testing.assert_close(jte, jacobian.T @ residual, rtol=1e-12, atol=1e-12)
+    w1, inputs, target = random_problem(70, shape)
+    at = project(w1, inputs, target)
+    jtj, jte = autograd_terms(at.w1, at.w2, inputs, target, shape)
+    n1, n2 = shape.n_hidden_params, shape.hidden + 1
+    sums = curvature_sums(inputs, at.hidden)
+    w = at.w2[:, :-1]
+    # the three blocks of JᵀJ as the module docstring writes them
+    j1j1 = sums.r * torch.kron(w.T @ w, torch.ones(shape.n_in + 1, shape.n_in + 1, dtype=torch.float64))
+    torch.testing.assert_close(jtj[:n1, :n1], j1j1, rtol=1e-12, atol=1e-12)
+    for k in range(shape.n_out):
+        block = jtj[:n1, n1 + k * n2 : n1 + (k + 1) * n2]
+        torch.testing.assert_close(block, w[k].repeat_interleave(shape.n_in + 1)[:, None] * sums.q,
+                                   rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(jtj[n1:, n1:], torch.block_diag(*[sums.gram] * shape.n_out),
+                               rtol=1e-12, atol=1e-12)
+    # the output layer is at its least-squares optimum: J2ᵀe = 0; J1ᵀe is the gradient
+    torch.testing.assert_close(jte[n1:], torch.zeros(n2 * shape.n_out, dtype=torch.float64),
+                               rtol=0, atol=1e-12)
+    torch.testing.assert_close(hidden_gradient(at.w2, inputs, at.hidden, at.residual).flatten(), jte[:n1],
+                               rtol=1e-12, atol=1e-12)
+    # S is the Schur complement of JᵀJ on the hidden layer
+    schur = jtj[:n1, :n1] - jtj[:n1, n1:] @ torch.linalg.solve(jtj[n1:, n1:], jtj[n1:, :n1])
+    torch.testing.assert_close(reduced_matrix(at.w2, sums), schur, rtol=1e-10, atol=1e-10)
 
 
-def test_sampled_curvature_averages_to_the_full_matrix_over_a_pass() -> None:
+def test_reduced_step_is_the_full_step_damped_on_the_hidden_layer() -> None:
+    shape = NetShape(6, 4, 2)
+    w1, inputs, target = random_problem(50, shape, seed=3)
+    at = project(w1, inputs, target)
+    jtj, jte = autograd_terms(at.w1, at.w2, inputs, target, shape)
+    mu, n1 = 0.3, shape.n_hidden_params
+    damped = jtj.clone()
+    damped.diagonal()[:n1] += mu
+    full_step = torch.linalg.solve(damped, jte)
+    reduced = reduced_matrix(at.w2, curvature_sums(inputs, at.hidden))
+    reduced.diagonal().add_(mu)
+    step = torch.linalg.solve(reduced, hidden_gradient(at.w2, inputs, at.hidden, at.residual).flatten())
+    torch.testing.assert_close(step, full_step[:n1], rtol=1e-9, atol=1e-10)
+
+
+def test_projection_solves_the_output_layer_by_least_squares() -> None:
+    shape = NetShape(6, 5, 3)
+    w1, inputs, target = random_problem(80, shape, seed=1)
+    at = project(w1, inputs, target)
+    expected = torch.linalg.lstsq(at.hidden.T, target.T).solution.T
+    torch.testing.assert_close(at.w2, expected, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(at.residual, target - at.w2 @ at.hidden, rtol=0, atol=1e-14)
+    assert at.sse == pytest.approx(float((at.residual**2).sum()), rel=1e-14)
+    # a hidden unit copied exactly makes G singular: a ridge lets it factor, nothing is NaN
+    twin = project(torch.cat([w1, w1[:1]]), inputs, target)
+    assert torch.isfinite(twin.w2).all() and twin.sse == pytest.approx(at.sse, rel=1e-9)
+
+
+def test_sampled_curvature_takes_disjoint_blocks_of_seeded_permutations() -> None:
+    sampler = CurvatureSample(60, 20, np.random.default_rng(1))
+    first_pass = [sampler.columns() for _ in range(3)]
+    assert torch.equal(torch.sort(torch.cat(first_pass)).values, torch.arange(60))
+    second_pass = sampler.columns()  # a new permutation
+    assert not any(torch.equal(second_pass, block) for block in first_pass)
+    again = CurvatureSample(60, 20, np.random.default_rng(1))
+    assert all(torch.equal(again.columns(), block) for block in first_pass)
+    assert CurvatureSample(60, None, np.random.default_rng(1)).columns() is None
+    assert CurvatureSample(60, 100, np.random.default_rng(1)).size == 60
+
+
+def test_sampled_curvature_is_the_reduced_matrix_of_its_block_scaled_to_the_split() -> None:
     shape = NetShape(6, 4, 3)
-    theta, train = random_problem(60, shape)
-    state = _evaluate(theta, train, shape)
-    full = gauss_newton_matrix(theta, train.inputs, state.hidden, state.output, shape)
-    sampler = _CurvatureSample(60, 20, np.random.default_rng(1))
-    first_pass = [sampler.matrix(state, train.inputs, shape) for _ in range(3)]
-    # three disjoint blocks of 20, each scaled by 60/20: their mean is the full JᵀJ
-    torch.testing.assert_close(sum(first_pass) / 3, full, rtol=1e-12, atol=1e-12)
-    assert not torch.allclose(first_pass[0], full)
-    second_pass = sampler.matrix(state, train.inputs, shape)  # a new permutation
-    assert not any(torch.equal(second_pass, m) for m in first_pass)
-    again = _CurvatureSample(60, 20, np.random.default_rng(1))
-    assert all(torch.equal(again.matrix(state, train.inputs, shape), m) for m in first_pass)
-    exact = _CurvatureSample(60, None, np.random.default_rng(1))
-    assert torch.equal(exact.matrix(state, train.inputs, shape), full)
-    assert _CurvatureSample(60, 100, np.random.default_rng(1)).size == 60
+    w1, inputs, target = random_problem(60, shape)
+    at = project(w1, inputs, target)
+    sampled = CurvatureSample(60, 20, np.random.default_rng(1)).matrix(at, inputs)
+    block = CurvatureSample(60, 20, np.random.default_rng(1)).columns()
+    sums = curvature_sums(inputs[:, block], at.hidden[:, block])
+    torch.testing.assert_close(sampled, 3 * reduced_matrix(at.w2, sums), rtol=1e-12, atol=1e-12)
+    exact = CurvatureSample(60, None, np.random.default_rng(1)).matrix(at, inputs)
+    assert torch.equal(exact, reduced_matrix(at.w2, curvature_sums(inputs, at.hidden)))
 
 
 def test_lm_with_sampled_curvature_still_recovers_a_known_network() -> None:
@@ -112,7 +167,7 @@ def test_lm_with_sampled_curvature_still_recovers_a_known_network() -> None:
     _, record = InverseMap.fit(kin, act, config=config, seed=0)
     assert record.curvature_samples == 128 < record.n_train
     assert record.test_mse < 1e-7 * act.var()
-    # JᵀJ from 128 of 420 samples, but each step accepted on the whole training split
+    # curvature from 128 of 420 samples, but each step accepted on the whole training split
     assert np.all(np.diff(record.train_mse_per_epoch) < 0)
 
 
@@ -138,7 +193,8 @@ def test_lm_recovers_a_known_network_and_beats_gradient_descent() -> None:
         descended = InverseMap(theta.detach(), start.scalers, config)
         gd_test_mse.append(mse(descended.predict(kin[test_idx]), act[test_idx]))
     assert record.test_mse < min(gd_test_mse) / 1000
-    np.testing.assert_allclose(record.test_mse, mse(fitted.predict(kin[test_idx]), act[test_idx]), rtol=1e-9)
+    np.testing.assert_allclose(record.test_mse, mse(fitted.predict(kin[test_idx]), act[test_idx]), rtol=1e-9,
+                               atol=1e-12 * act.var())
 
 
 def test_early_stopping_keeps_the_best_validation_weights() -> None:
@@ -153,16 +209,24 @@ def test_early_stopping_keeps_the_best_validation_weights() -> None:
     np.testing.assert_allclose(mse(fitted.predict(kin[val_idx]), act[val_idx]), record.val_mse, rtol=1e-9)
 
 
-def test_refinement_warm_starts_and_keeps_the_scalers() -> None:
+def test_refinement_warm_starts_from_the_hidden_layer_and_keeps_the_scalers() -> None:
     kin, act = noisy_data(400, seed=1)
     fitted, first = InverseMap.fit(kin[:300], act[:300], config=MapConfig(hidden=6, max_epochs=5), seed=0)
     scalers = {name: value.clone() for name, value in fitted.scalers.items()}
-    before = fitted.predict(kin)
-    _, val_idx, _ = split_indices(400, fitted.config.split, seed=7)
+    hidden_before = fitted.w1.clone()
+    train_idx, val_idx, _ = split_indices(400, fitted.config.split, seed=7)
+    # epoch 0 of the refinement: the hidden layer so far, its output layer solved anew
+    x_train, t_train = scaled_split(fitted, kin, act, train_idx)
+    start = project(hidden_before, x_train, t_train)
+    x_val, t_val = scaled_split(fitted, kin, act, val_idx)
+    half_range = (fitted.scalers["y_max"] - fitted.scalers["y_min"])[:, None] / 2
+    start_val_mse = float((((t_val - forward(torch.cat([start.w1.flatten(), start.w2.flatten()]), x_val,
+                                                     fitted.shape)) * half_range) ** 2).mean())
     record = fitted.refine(kin, act, seed=7)
     assert record.warm_start and not first.warm_start and record.n_samples == 400
-    np.testing.assert_allclose(record.val_mse_per_epoch[0], mse(before[val_idx], act[val_idx]), rtol=1e-9)
+    np.testing.assert_allclose(record.val_mse_per_epoch[0], start_val_mse, rtol=1e-9)
     assert record.val_mse <= record.val_mse_per_epoch[0]
+    np.testing.assert_allclose(mse(fitted.predict(kin[val_idx]), act[val_idx]), record.val_mse, rtol=1e-9)
     assert all(torch.equal(scalers[name], fitted.scalers[name]) for name in scalers)
     assert fitted.history == [first, record]
 
@@ -198,6 +262,19 @@ def test_load_rejects_a_file_that_is_not_a_map(tmp_path: Path) -> None:
     path = tmp_path / "junk.pt"
     path.write_bytes(b"not a torch file")
     with pytest.raises(DataError, match="not a readable inverse-map file"):
+        InverseMap.load(path)
+
+
+def test_load_refuses_a_map_of_the_tanh_output_format(tmp_path: Path) -> None:
+    fitted, _ = InverseMap.fit(*noisy_data(60), config=MapConfig(hidden=3, max_epochs=1))
+    path = tmp_path / "old.pt"
+    fitted.save(path)
+    content = torch.load(path, weights_only=True)
+    meta = json.loads(content["meta_json"])
+    meta["version"] = 1
+    torch.save({"meta_json": json.dumps(meta), "tensors": content["tensors"]}, path)
+    with pytest.raises(DataError, match=r"expected g2p-inverse-map version 2, got g2p-inverse-map "
+                                        r"version 1 \(tanh output units: train the map again\)"):
         InverseMap.load(path)
 
 

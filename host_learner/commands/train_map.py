@@ -72,7 +72,8 @@ def register(subparsers: Any) -> None:
         "--curvature-samples",
         type=non_negative_int,
         default=defaults.curvature_samples,
-        help="samples JᵀJ is built from per epoch; 0 for all of them, i.e. exact LM (default %(default)s)",
+        help="samples the Gauss–Newton matrix is built from per epoch; 0 for all of them, i.e. exact LM "
+        "(default %(default)s)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     parser.set_defaults(func=run)
