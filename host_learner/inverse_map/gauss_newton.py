@@ -54,8 +54,6 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from host_learner.inverse_map.network import hidden_layer
-
 #: Samples per chunk when accumulating R and Q: bounds memory at a few MB whatever N is
 #: and keeps the temporaries in cache.
 CHUNK_SAMPLES = 2048
@@ -71,12 +69,18 @@ class Projection(NamedTuple):
     """Hidden-layer weights (hidden × n_in + 1)."""
     w2: torch.Tensor
     """Output-layer weights W2*(W1) (n_out × hidden + 1)."""
-    hidden: torch.Tensor
-    """h̃ on the training split (hidden + 1, N)."""
+    stack: torch.Tensor
+    """h̃ on the training split with the targets below it, [h̃; T] (hidden + 1 + n_out, N):
+    one product with h̃ᵀ gives both G and T h̃ᵀ."""
     residual: torch.Tensor
     """e = T − W2 h̃ (n_out, N)."""
     sse: float
     """Sum of squared residuals, scaled units."""
+
+    @property
+    def hidden(self) -> torch.Tensor:
+        """h̃ (hidden + 1, N), a view into `stack`."""
+        return self.stack[: len(self.stack) - len(self.residual)]
 
 
 class CurvatureSums(NamedTuple):
@@ -106,15 +110,23 @@ def project(
 ) -> Projection:
     """The hidden layer W1 on (inputs, target) with its least-squares output layer.
 
-    The training-sized arrays are written into those of `into` (a projection no longer
-    needed) when given, so that a training loop does not allocate them at every trial.
+    The training-sized arrays are written into those of `into` (a projection on the same
+    target, no longer needed) when given, so that a training loop does not allocate them
+    at every trial.
     """
-    hidden = hidden_layer(w1, inputs, out=None if into is None else into.hidden)
-    factor = cholesky(hidden @ hidden.T)
-    w2 = torch.cholesky_solve(hidden @ target.T, factor).T
-    residual = torch.addmm(target, w2, hidden, alpha=-1, out=None if into is None else into.residual)
+    n_hidden = w1.shape[0]
+    if into is None:
+        stack = torch.cat([torch.ones(n_hidden + 1, inputs.shape[1], dtype=inputs.dtype), target])
+        residual = target.new_empty(target.shape)
+    else:
+        stack, residual = into.stack, into.residual
+    hidden = stack[: n_hidden + 1]
+    torch.mm(w1, inputs, out=stack[:n_hidden]).tanh_()
+    products = stack @ hidden.T  # [G; T h̃ᵀ]
+    w2 = torch.cholesky_solve(products[n_hidden + 1 :].T, cholesky(products[: n_hidden + 1])).T
+    torch.addmm(stack[n_hidden + 1 :], w2, hidden, alpha=-1, out=residual)
     flat = residual.view(-1)
-    return Projection(w1, w2, hidden, residual, float(torch.dot(flat, flat)))
+    return Projection(w1, w2, stack, residual, float(torch.dot(flat, flat)))
 
 
 def hidden_gradient(

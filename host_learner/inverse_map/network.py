@@ -61,15 +61,6 @@ def augment(x: torch.Tensor) -> torch.Tensor:
     return torch.cat([x, torch.ones(1, x.shape[1], dtype=x.dtype)])
 
 
-def hidden_layer(w1: torch.Tensor, inputs: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
-    """h̃ = [tanh(W1 a); 1], (hidden + 1, N), written into `out` (same shape, its last
-    row already ones) when given, so that a training loop reuses its arrays."""
-    if out is None:
-        out = torch.ones(w1.shape[0] + 1, inputs.shape[1], dtype=inputs.dtype)
-    torch.mm(w1, inputs, out=out[:-1]).tanh_()
-    return out
-
-
 def forward(theta: torch.Tensor, inputs: torch.Tensor, shape: NetShape) -> torch.Tensor:
     """Network output in scaled units, (n_out, N), for scaled inputs with a row of ones
     appended, (n_in + 1, N); differentiable by autograd (no `out=` arrays)."""

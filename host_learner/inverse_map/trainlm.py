@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from host_learner.inverse_map.gauss_newton import CurvatureSample, Projection, hidden_gradient, project
-from host_learner.inverse_map.network import hidden_layer
+from host_learner.inverse_map.network import NetShape, forward
 from host_learner.map_config import MapConfig
 
 #: Floor of mu after successful steps, so that it never underflows to 0 (and ×mu_up can
@@ -66,11 +66,13 @@ def trainlm(
     Gauss–Newton matrix.
     """
     mu = config.mu
+    shape = NetShape(w1.shape[1] - 1, w1.shape[0], train.target.shape[0])
     now = project(w1, train.inputs, train.target)
     spare: Projection | None = None  # a projection whose arrays the next trial overwrites
 
     def validation_mse(at: Projection) -> float:
-        return unit_mse(torch.addmm(val.target, at.w2, hidden_layer(at.w1, val.inputs), alpha=-1))
+        theta = torch.cat([at.w1.flatten(), at.w2.flatten()])
+        return unit_mse(val.target - forward(theta, val.inputs, shape))
 
     train_hist, val_hist = [unit_mse(now.residual)], [validation_mse(now)]
     best, best_epoch, fails = now, 0, 0
