@@ -16,9 +16,10 @@ import statistics
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import Any
+
+from protocol.versions import software_versions
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS_PATH = REPO / "bench" / "results.json"
@@ -90,12 +91,7 @@ def cpu_model() -> str:
 
 def machine() -> dict[str, Any]:
     """Platform, CPU model, core counts, load average now, Python and library versions."""
-    versions = {}
-    for dist in VERSIONED:
-        try:
-            versions[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            continue
+    versions = software_versions(VERSIONED)
     usable: int | None
     try:
         usable = len(os.sched_getaffinity(0))
