@@ -99,13 +99,14 @@ def test_gauss_newton_blocks_and_reduced_system_match_autograd(
                                    rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(jtj[n1:, n1:], torch.block_diag(*[sums.gram] * shape.n_out),
                                rtol=1e-12, atol=1e-12)
-    # the output layer is at its least-squares optimum: J2ᵀe = 0; J1ᵀe is the gradient
-    torch.testing.assert_close(jte[n1:], torch.zeros(n2 * shape.n_out, dtype=torch.float64),
-                               rtol=0, atol=1e-12)
+    # the output layer is at the optimum of ‖e‖² + λ‖W2‖²: J2ᵀe = λ W2; J1ᵀe is the gradient
+    ridge = gauss_newton_module.OUTPUT_RIDGE * float(sums.gram.diagonal().mean())
+    torch.testing.assert_close(jte[n1:], ridge * at.w2.flatten(), rtol=1e-6, atol=1e-12)
     torch.testing.assert_close(hidden_gradient(at.w2, inputs, at.hidden, at.residual).flatten(), jte[:n1],
                                rtol=1e-12, atol=1e-12)
-    # S is the Schur complement of JᵀJ on the hidden layer
-    schur = jtj[:n1, :n1] - jtj[:n1, n1:] @ torch.linalg.solve(jtj[n1:, n1:], jtj[n1:, :n1])
+    # S is the Schur complement of JᵀJ (its output block ridged) on the hidden layer
+    output_block = jtj[n1:, n1:] + ridge * torch.eye(n2 * shape.n_out, dtype=torch.float64)
+    schur = jtj[:n1, :n1] - jtj[:n1, n1:] @ torch.linalg.solve(output_block, jtj[n1:, :n1])
     torch.testing.assert_close(reduced_matrix(at.w2, sums), schur, rtol=1e-10, atol=1e-10)
 
 
@@ -114,11 +115,15 @@ def test_reduced_step_is_the_full_step_damped_on_the_hidden_layer() -> None:
     w1, inputs, target = random_problem(50, shape, seed=3)
     at = project(w1, inputs, target)
     jtj, jte = autograd_terms(at.w1, at.w2, inputs, target, shape)
+    sums = curvature_sums(inputs, at.hidden)
+    ridge = gauss_newton_module.OUTPUT_RIDGE * float(sums.gram.diagonal().mean())
     mu, n1 = 0.3, shape.n_hidden_params
+    # Gauss–Newton of ‖e‖² + λ‖W2‖² over both layers, damped by mu on the hidden layer only
     damped = jtj.clone()
     damped.diagonal()[:n1] += mu
-    full_step = torch.linalg.solve(damped, jte)
-    reduced = reduced_matrix(at.w2, curvature_sums(inputs, at.hidden))
+    damped.diagonal()[n1:] += ridge
+    full_step = torch.linalg.solve(damped, torch.cat([jte[:n1], jte[n1:] - ridge * at.w2.flatten()]))
+    reduced = reduced_matrix(at.w2, sums)
     reduced.diagonal().add_(mu)
     step = torch.linalg.solve(reduced, hidden_gradient(at.w2, inputs, at.hidden, at.residual).flatten())
     torch.testing.assert_close(step, full_step[:n1], rtol=1e-9, atol=1e-10)
@@ -128,13 +133,19 @@ def test_projection_solves_the_output_layer_by_least_squares() -> None:
     shape = NetShape(6, 5, 3)
     w1, inputs, target = random_problem(80, shape, seed=1)
     at = project(w1, inputs, target)
-    expected = torch.linalg.lstsq(at.hidden.T, target.T).solution.T
-    torch.testing.assert_close(at.w2, expected, rtol=1e-10, atol=1e-10)
+    gram = at.hidden @ at.hidden.T
+    ridge = gauss_newton_module.OUTPUT_RIDGE * float(gram.diagonal().mean())
+    eye = torch.eye(len(gram), dtype=torch.float64)
+    ridged = torch.linalg.solve(gram + ridge * eye, at.hidden @ target.T).T
+    torch.testing.assert_close(at.w2, ridged, rtol=1e-10, atol=1e-12)
+    # the ridge is far below the fit: close to the plain least-squares solution
+    plain = torch.linalg.lstsq(at.hidden.T, target.T).solution.T
+    torch.testing.assert_close(at.w2, plain, rtol=1e-6, atol=1e-8)
     torch.testing.assert_close(at.residual, target - at.w2 @ at.hidden, rtol=0, atol=1e-14)
-    assert at.sse == pytest.approx(float((at.residual**2).sum()), rel=1e-14)
-    # a hidden unit copied exactly makes G singular: a ridge lets it factor, nothing is NaN
+    assert at.loss == pytest.approx(float((at.residual**2).sum() + ridge * (at.w2**2).sum()), rel=1e-14)
+    # a hidden unit copied exactly makes G singular; the ridge keeps the solution finite
     twin = project(torch.cat([w1, w1[:1]]), inputs, target)
-    assert torch.isfinite(twin.w2).all() and twin.sse == pytest.approx(at.sse, rel=1e-9)
+    assert torch.isfinite(twin.w2).all() and twin.loss == pytest.approx(at.loss, rel=1e-6)
 
 
 def test_sampled_curvature_takes_disjoint_blocks_of_seeded_permutations() -> None:

@@ -4,13 +4,17 @@ h̃ = [h; 1], y = W2 h̃, targets T, residual e = T − y, all in scaled units, 
 columns; w is W2 without its bias column, g = 1 − h² (the tanh's derivative).
 
 Separable least squares. The outputs are linear in W2, so for a given hidden layer the
-best output layer is the least-squares solution
+best output layer has a closed form,
 
-    W2*(W1) = (T h̃ᵀ) G⁻¹,   G = Σ_n h̃ h̃ᵀ   ((hidden + 1)²),
+    W2*(W1) = (T h̃ᵀ) (G + λI)⁻¹,   G = Σ_n h̃ h̃ᵀ   ((hidden + 1)²),
 
-and training runs Levenberg–Marquardt on W1 alone, on the reduced problem
-min over W1 of ‖T − W2*(W1) h̃‖² (variable projection, Golub and Pereyra 1973; the step
-below is Kaufman's 1975 variant). `project` evaluates a hidden layer this way.
+the minimiser of ‖T − W2 h̃‖² + λ‖W2‖², and training runs Levenberg–Marquardt on W1
+alone, on the reduced problem: min over W1 of that loss at W2*(W1) (variable
+projection, Golub and Pereyra 1973; the step below is Kaufman's 1975 variant).
+`project` evaluates a hidden layer this way. The ridge λ is OUTPUT_RIDGE × G's mean
+diagonal: without it, hidden units that saturate or coincide make G singular to
+rounding, W2* noisy and the loss jump between trial steps; with it the loss is a smooth
+function of W1, and λ‖W2‖² is far below the fit's error.
 
 The Jacobian. For output k at one sample,
 
@@ -25,15 +29,16 @@ so the blocks of JᵀJ, summed over samples and outputs, are
 R, Q and G do not involve W2: one pass over the samples gives all three
 (`curvature_sums`), and the output weights enter only as the small factors w.
 
-The reduced step. At W2 = W2*(W1) the output layer's gradient J2ᵀe is zero. The
-Gauss–Newton system of both layers, damped by mu on W1 only,
+The reduced step. At W2 = W2*(W1) the output layer's gradient of the loss,
+J2ᵀe − λW2, is zero. The Gauss–Newton system of both layers (the ridge adds λI to the
+output block), damped by mu on W1 only,
 
-    [ J1ᵀJ1 + mu·I   J1ᵀJ2 ] [δ1]   [J1ᵀe]
-    [ J2ᵀJ1          I ⊗ G ] [δ2] = [ 0  ],
+    [ J1ᵀJ1 + mu·I   J1ᵀJ2        ] [δ1]   [J1ᵀe]
+    [ J2ᵀJ1          I ⊗ (G + λI) ] [δ2] = [ 0  ],
 
 gives, with δ2 eliminated, (S + mu·I) δ1 = J1ᵀe for the Schur complement
 
-    S = J1ᵀJ1 − J1ᵀJ2 (I ⊗ G)⁻¹ J2ᵀJ1 = (R − Q G⁻¹ Qᵀ) ⊙ (wᵀw ⊗ 𝟙),
+    S = J1ᵀJ1 − J1ᵀJ2 (I ⊗ (G + λI))⁻¹ J2ᵀJ1 = (R − Q (G + λI)⁻¹ Qᵀ) ⊙ (wᵀw ⊗ 𝟙),
 
 where 𝟙 is the (n_in + 1)² matrix of ones: block k of J1ᵀJ2 is Q with its rows scaled
 by w[k, i], so the sum over k of those blocks' products factors the same way as J1ᵀJ1
@@ -57,9 +62,9 @@ import torch
 #: Samples per chunk when accumulating R and Q: bounds memory at a few MB whatever N is
 #: and keeps the temporaries in cache.
 CHUNK_SAMPLES = 2048
-#: Relative ridge added to G's diagonal, ×10 until it factors, when hidden units are
-#: exactly collinear on the data (G singular); a multiple of G's mean diagonal.
-GRAM_RIDGE = 1e-12
+#: The output layer's ridge λ as a multiple of G's mean diagonal (module docstring): G + λI
+#: has a condition number below about 1e10 whatever the hidden units do.
+OUTPUT_RIDGE = 1e-10
 
 
 class Projection(NamedTuple):
@@ -74,8 +79,8 @@ class Projection(NamedTuple):
     one product with h̃ᵀ gives both G and T h̃ᵀ."""
     residual: torch.Tensor
     """e = T − W2 h̃ (n_out, N)."""
-    sse: float
-    """Sum of squared residuals, scaled units."""
+    loss: float
+    """‖e‖² + λ‖W2‖², the reduced problem's loss, scaled units."""
 
     @property
     def hidden(self) -> torch.Tensor:
@@ -94,15 +99,10 @@ class CurvatureSums(NamedTuple):
     """G, (hidden + 1)²."""
 
 
-def cholesky(gram: torch.Tensor) -> torch.Tensor:
-    """Lower Cholesky factor of G, with the smallest ridge (GRAM_RIDGE ×10ⁿ × G's mean
-    diagonal) that makes it factor when G is singular."""
-    factor, info = torch.linalg.cholesky_ex(gram)
-    ridge = GRAM_RIDGE * float(gram.diagonal().mean())
-    while int(info) != 0:
-        factor, info = torch.linalg.cholesky_ex(gram + ridge * torch.eye(len(gram), dtype=gram.dtype))
-        ridge *= 10
-    return factor
+def ridged_cholesky(gram: torch.Tensor) -> tuple[torch.Tensor, float]:
+    """(lower Cholesky factor of G + λI, λ), λ = OUTPUT_RIDGE × G's mean diagonal."""
+    ridge = OUTPUT_RIDGE * float(gram.diagonal().mean())
+    return torch.linalg.cholesky(gram + ridge * torch.eye(len(gram), dtype=gram.dtype)), ridge
 
 
 def project(
@@ -123,10 +123,12 @@ def project(
     hidden = stack[: n_hidden + 1]
     torch.mm(w1, inputs, out=stack[:n_hidden]).tanh_()
     products = stack @ hidden.T  # [G; T h̃ᵀ]
-    w2 = torch.cholesky_solve(products[n_hidden + 1 :].T, cholesky(products[: n_hidden + 1])).T
+    factor, ridge = ridged_cholesky(products[: n_hidden + 1])
+    w2 = torch.cholesky_solve(products[n_hidden + 1 :].T, factor).T
     torch.addmm(stack[n_hidden + 1 :], w2, hidden, alpha=-1, out=residual)
     flat = residual.view(-1)
-    return Projection(w1, w2, stack, residual, float(torch.dot(flat, flat)))
+    loss = float(torch.dot(flat, flat)) + ridge * float(torch.sum(w2 * w2))
+    return Projection(w1, w2, stack, residual, loss)
 
 
 def hidden_gradient(
@@ -194,10 +196,11 @@ def curvature_sums(inputs: torch.Tensor, hidden: torch.Tensor) -> CurvatureSums:
 
 
 def reduced_matrix(w2: torch.Tensor, sums: CurvatureSums) -> torch.Tensor:
-    """S = (R − Q G⁻¹ Qᵀ) ⊙ (wᵀw ⊗ 𝟙), the Gauss–Newton matrix of the reduced problem."""
+    """S = (R − Q (G + λI)⁻¹ Qᵀ) ⊙ (wᵀw ⊗ 𝟙), the Gauss–Newton matrix of the reduced
+    problem (λ from these sums' G, as in `project`)."""
     w = w2[:, :-1]
     n_aug = len(sums.q) // w.shape[1]
-    half = torch.linalg.solve_triangular(cholesky(sums.gram), sums.q.T, upper=False)  # L⁻¹ Qᵀ
+    half = torch.linalg.solve_triangular(ridged_cholesky(sums.gram)[0], sums.q.T, upper=False)  # L⁻¹ Qᵀ
     weights = torch.kron(w.T @ w, torch.ones(n_aug, n_aug, dtype=w.dtype))
     return (sums.r - half.T @ half).mul_(weights)
 
@@ -230,7 +233,7 @@ class CurvatureSample:
 
     def matrix(self, at: Projection, inputs: torch.Tensor) -> torch.Tensor:
         """S at `at` over this epoch's columns, scaled by n/size (S is linear in the sums
-        R, Q, G taken together)."""
+        R, Q, G taken together, and λ scales with G)."""
         columns = self.columns()
         if columns is None:
             return reduced_matrix(at.w2, curvature_sums(inputs, at.hidden))

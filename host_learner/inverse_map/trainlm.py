@@ -1,7 +1,7 @@
 """Levenberg–Marquardt training with MATLAB `trainlm`'s rules, on the hidden layer of the
 separable problem (`gauss_newton`): each epoch computes the gradient and the
 Gauss–Newton matrix at the current weights, then solves (S + mu·I) δ = J1ᵀe for rising
-mu until a step lowers the training error; mu ×mu_down after that step. Training stops
+mu until a step lowers the training loss; mu ×mu_down after that step. Training stops
 at max_epochs, when mu would pass mu_max, when the gradient falls below min_grad, or
 after max_fail epochs without a better validation error; the best-validation weights are
 kept in every case (settings: `MapConfig`).
@@ -91,7 +91,7 @@ def trainlm(
             if int(info) == 0:  # not positive definite at this mu: a failed step
                 delta = torch.cholesky_solve(gradient[:, None], factor).view_as(now.w1)
                 candidate = project(now.w1 + delta, train.inputs, train.target, into=spare)
-                if candidate.sse < now.sse:
+                if candidate.loss < now.loss:
                     trial = candidate
                     break
                 spare = candidate
