@@ -92,6 +92,7 @@ def cpu_model() -> str:
 def machine() -> dict[str, Any]:
     """Platform, CPU model, core counts, load average now, Python and library versions."""
     versions = software_versions(VERSIONED)
+    python = versions.pop("python")
     usable: int | None
     try:
         usable = len(os.sched_getaffinity(0))
@@ -103,7 +104,7 @@ def machine() -> dict[str, Any]:
         "cores": os.cpu_count(),
         "cores_usable": usable,
         "load_average_start": [round(x, 2) for x in os.getloadavg()],
-        "python": platform.python_version(),
+        "python": python,
         "executable": sys.executable,
         "versions": versions,
     }
