@@ -141,7 +141,7 @@ def hidden_gradient(
     for start in range(0, inputs.shape[1], CHUNK_SAMPLES):
         h = hidden[:-1, start : start + CHUNK_SAMPLES]
         back = w_t @ residual[:, start : start + CHUNK_SAMPLES]
-        back.sub_(back * h * h)  # (wᵀe) ⊙ (1 − h²)
+        back = torch.addcmul(back, back * h, h, value=-1)  # (wᵀe) ⊙ (1 − h²)
         out.addmm_(back, inputs[:, start : start + CHUNK_SAMPLES].T)
     return out
 
