@@ -54,9 +54,10 @@ class MapConfig:
     next block of this many columns of a permutation of the training split seeded by the
     fit's seed (a new permutation after each pass) and scales the matrix by n_train /
     curvature_samples. The gradient, every accept/reject test and the validation stay on
-    the whole splits, so an accepted step always lowers the true training error: the
-    sampled matrix + mu·I is positive definite, its step a descent direction, and raising
-    mu eventually finds a step that descends."""
+    the whole splits, so an accepted step always lowers the true training loss (squared
+    error plus the output layer's tiny ridge term): the sampled matrix + mu·I is positive
+    definite, its step a descent direction, and raising mu eventually finds a step that
+    descends."""
 
     def __post_init__(self) -> None:
         checks = (
