@@ -7,7 +7,8 @@ The modules, in reading order: `network` (the layers, the Nguyen–Widrow start)
 `split` (data checks, the seeded 70/15/15 split), `gauss_newton` (the output layer
 solved by least squares for each hidden layer, and the closed-form Gauss–Newton matrix
 of what remains, with its derivation), `trainlm` (the Levenberg–Marquardt loop),
-`record` (what a training did), `model` (`InverseMap`: fit, refine, predict, its file).
+`record` (what a training did), `model` (`InverseMap`: fit, refine, predict), `files`
+(its file).
 The settings are `host_learner.map_config.MapConfig` (importable without torch).
 """
 

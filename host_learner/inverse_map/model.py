@@ -1,9 +1,8 @@
-"""`InverseMap`: kinematics → activations, its fit, refinement, prediction and file."""
+"""`InverseMap`: kinematics → activations, its fit, refinement and prediction; its file
+is `files`."""
 
 from __future__ import annotations
 
-import json
-import pickle
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -15,6 +14,7 @@ import torch
 
 from host_learner.dataset import check_pair
 from host_learner.errors import DataError
+from host_learner.inverse_map.files import RECORDED_VERSIONS, read_map_file, write_map_file
 from host_learner.inverse_map.gauss_newton import CurvatureSample
 from host_learner.inverse_map.network import (
     NetShape,
@@ -38,12 +38,6 @@ from host_learner.map_config import MapConfig
 from host_learner.seeds import generator
 from host_learner.trajectory import JointRange
 from protocol.versions import software_versions
-
-FILE_FORMAT = "g2p-inverse-map"
-#: 2: linear output units (version 1 had tanh outputs, and is refused).
-FILE_VERSION = 2
-#: Distributions whose versions a map records.
-RECORDED_VERSIONS = ("g2p-rig", "numpy", "torch")
 
 
 @contextmanager
@@ -206,37 +200,21 @@ class InverseMap:
             y = from_unit(forward(self._theta, self._scaled(x), self.shape).T, self._y_min, self._y_max)
         return y.numpy()
 
-    # -- the file ----------------------------------------------------------------------
+    # -- the file (host_learner.inverse_map.files) --------------------------------------
 
     def save(self, path: str | Path) -> None:
         """Write the map to one file: tensors plus a JSON document (no pickled objects)."""
-        meta = {
-            "format": FILE_FORMAT,
-            "version": FILE_VERSION,
+        write_map_file(path, {"theta": self._theta, **self.scalers}, {
             "shape": list(self.shape),
             "config": asdict(self.config),
             "joint_range": None if self.joint_range is None else self.joint_range.to_dict(),
             "history": [record.to_dict() for record in self.history],
-            "saved_with": software_versions(RECORDED_VERSIONS),
-        }
-        tensors = {"theta": self._theta.clone(), **{k: v.clone() for k, v in self.scalers.items()}}
-        torch.save({"meta_json": json.dumps(meta), "tensors": tensors}, Path(path))
+        })
 
     @classmethod
     def load(cls, path: str | Path) -> InverseMap:
-        """Read a map written by `save` (torch.load with weights_only=True)."""
-        try:
-            content = torch.load(Path(path), weights_only=True, map_location="cpu")
-            meta = json.loads(content["meta_json"])
-            tensors = content["tensors"]
-        except (OSError, RuntimeError, KeyError, TypeError, ValueError, pickle.UnpicklingError) as exc:
-            raise DataError(f"{path}: not a readable inverse-map file ({exc})") from exc
-        if meta.get("format") != FILE_FORMAT or meta.get("version") != FILE_VERSION:
-            raise DataError(
-                f"{path}: expected {FILE_FORMAT} version {FILE_VERSION}, "
-                f"got {meta.get('format')} version {meta.get('version')}"
-                + (" (tanh output units: train the map again)" if meta.get("version") == 1 else "")
-            )
+        """Read a map written by `save`."""
+        tensors, meta = read_map_file(path)
         config = meta["config"]
         config["split"] = tuple(config["split"])
         joint_range = meta["joint_range"]
