@@ -23,9 +23,10 @@ from host_learner.experiment_log import SessionLog
 from host_learner.progress import Reporter
 from host_learner.recording import Divergence, Recording, RecordingEnds
 from host_learner.rig_answers import RecordedRig
-from host_learner.session import Session, software_versions
+from host_learner.session import Session
 from host_learner.treadmill import MapMaker, TreadmillExperiment
 from host_learner.treadmill_config import TreadmillConfig
+from protocol.versions import software_versions
 
 #: Libraries whose version can change the map's training in the last bits.
 NUMERIC_LIBRARIES = ("numpy", "torch", "scipy")
@@ -58,7 +59,7 @@ class ReplayOutcome:
 
 def version_differences(session: Session) -> dict[str, list[str]]:
     """Numeric libraries whose recorded version differs from this machine's: name → [then, now]."""
-    then, now = session.meta.get("software", {}), software_versions()
+    then, now = session.meta.get("software", {}), software_versions(NUMERIC_LIBRARIES)
     return {name: [then[name], now.get(name, "missing")] for name in NUMERIC_LIBRARIES
             if name in then and then[name] != now.get(name)}
 
