@@ -4,9 +4,10 @@ Ticks have absolute deadlines t0 + s·T on the injected clock, s the grid slot (
 normally sits in slot k). A late tick is recorded and the grid is kept: a tick whose
 work runs past the next deadline is flagged as an overrun, and the next tick takes
 the next free slot instead of running at once (no bunching to catch up). The loop writes each
-row into a preallocated array and hands its index to the journal writer through
-a queue; it never touches ZeroMQ or the disk. Whatever happens — the sequence
-ends, an abort, a fault, an exception — the outputs go back to idle tension.
+row into a preallocated array and hands its index to a `RowSink` (the journal writer's
+queue, or the loop process's progress reports); it never touches ZeroMQ or the disk.
+A stop request ends the wait for the next deadline at once. Whatever happens — the
+sequence ends, an abort, a fault, an exception — the outputs go back to idle tension.
 """
 
 from __future__ import annotations
@@ -15,13 +16,12 @@ import gc
 import logging
 import math
 import os
-import queue
-import threading
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
-from pi_controller.clock import Clock
+from pi_controller.clock import Clock, StopFlag
 from pi_controller.errors import RigError, RigFault
 from pi_controller.rig import Rig, Sample
 from pi_controller.safety import SafetyGuard
@@ -42,6 +42,12 @@ log = logging.getLogger("g2p.loop")
 
 #: Sentinel put on the row queue when the loop has finished.
 DONE = -1
+
+
+class RowSink(Protocol):
+    """Where the loop reports each finished row index (and DONE last): a queue."""
+
+    def put(self, item: int) -> None: ...
 
 
 @dataclass
@@ -75,13 +81,14 @@ def run_loop(
     clock: Clock,
     plan: RunPlan,
     rows: np.ndarray,
-    row_queue: queue.SimpleQueue[int],
-    stop: threading.Event,
+    row_queue: RowSink,
+    stop: StopFlag,
     guard: SafetyGuard,
 ) -> LoopResult:
     """Execute `plan` on `rig`, filling `rows` (len ≥ N) and queueing each finished index.
 
-    `stop` aborts between ticks. Returns after idling the outputs; puts DONE last.
+    `stop` aborts between ticks (its wait is the wait for the next deadline). Returns
+    after idling the outputs; puts DONE last.
     """
     n = len(plan.applied)
     period_ns = 1e9 / plan.rate_hz
@@ -96,16 +103,15 @@ def run_loop(
             # so an abort or e-stop ends the settle at once.
             rig.idle(plan.idle_tension)
             for k in range(1, plan.settle_ticks + 1):
-                if stop.is_set():
+                if stop.is_set() or clock.sleep_until(t0 + round(k * period_ns), stop):
                     break
-                clock.sleep_until(t0 + round(k * period_ns))
             t0 += round(plan.settle_ticks * period_ns)
+        requested, applied = plan.requested.tolist(), plan.applied.tolist()
         for k in range(n):
-            if stop.is_set():
+            deadline = t0 + round(slot * period_ns)
+            if stop.is_set() or clock.sleep_until(deadline, stop):
                 state, message = "aborted", "aborted on request"
                 break
-            deadline = t0 + round(slot * period_ns)
-            clock.sleep_until(deadline)
             start = clock.now_ns()
             sample = rig.read()
             try:
@@ -132,21 +138,11 @@ def run_loop(
                 # slot of the grid (skipping the missed ones) instead of bunching.
                 flags |= FLAG_OVERRUN
                 slot = math.ceil((end - t0) / period_ns)
-            row = rows[k]
-            row["tick"] = k
-            row["t_start_s"] = (start - t0) / 1e9
-            row["t_end_s"] = (end - t0) / 1e9
-            for m in range(3):
-                row[REQUESTED[m]] = plan.requested[k, m]
-                row[APPLIED[m]] = plan.applied[k, m]
-                row[DUTY[m]] = duty[m]
-                row[POWER[m]] = sample.power_w[m]
-                row[ENERGY[m]] = sample.energy_j[m]
-            row["hip_deg"] = sample.hip_deg
-            row["knee_deg"] = sample.knee_deg
-            row["treadmill_mm"] = sample.treadmill_mm
-            row["lateness_ms"] = lateness / 1e6
-            row["flags"] = flags
+            # One assignment of the whole record, in protocol.columns.LOG_COLUMNS order
+            # (a field-by-field fill costs ~10× more per tick).
+            rows[k] = (k, (start - t0) / 1e9, (end - t0) / 1e9, *requested[k], *applied[k],
+                       *duty, sample.hip_deg, sample.knee_deg, sample.treadmill_mm,
+                       *sample.power_w, *sample.energy_j, lateness / 1e6, flags)
             done = k + 1
             row_queue.put(k)
     except RigFault as exc:

@@ -1,8 +1,9 @@
-"""The daemon: a ZeroMQ ROUTER serving docs/protocol.md, a run thread, the journal.
+"""The daemon: a ZeroMQ ROUTER serving docs/protocol.md, the loop process, the journal.
 
-Threads: the main thread owns both sockets and answers requests; a run thread
-executes the loop; a journal thread writes its rows. The rig is used by the run
-thread during a run and by the main thread only between runs (under `rig_lock`).
+The loop runs in a process of its own that owns the rig (`pi_controller.loop_process`).
+Threads here: the main thread owns both sockets, answers requests and sends the loop
+process its commands; the loop pipe's reader thread takes the loop's reports; a journal
+thread writes each run's rows from the shared block.
 """
 
 from __future__ import annotations
@@ -26,17 +27,15 @@ import zmq
 
 import protocol
 from pi_controller.calibration_store import write_calibration
-from pi_controller.clock import Clock, RealClock, VirtualClock
 from pi_controller.config import DaemonConfig
-from pi_controller.errors import ConfigError, RunRefused
+from pi_controller.errors import ConfigError, RigError, RunRefused
 from pi_controller.journal import Journal, JournalError, MemoryCopy, RowWriter, RunRecord, summarise
 from pi_controller.logs import event
-from pi_controller.loop import GcPaused, LoopResult, RunPlan, apply_realtime, run_loop
-from pi_controller.rig import Rig
-from pi_controller.rigs import create_rig
-from pi_controller.safety import SafetyGuard, clamp, validate_activations
+from pi_controller.loop import RunPlan
+from pi_controller.loop_process import LoopProcess, LoopRun, LoopSpec
+from pi_controller.safety import clamp, validate_activations
 from pi_controller.watchdog import Watchdog
-from protocol.columns import empty_rows, rows_to_columns
+from protocol.columns import rows_to_columns
 from protocol.endpoints import Endpoint, parse_endpoint
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.files import write_atomic
@@ -68,18 +67,20 @@ def config_hash(config: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()
 
 
+#: Shortest time between two attempts to replace a dead loop process, s.
+LOOP_RESTART_S = 5.0
+
+
 @dataclass
 class ActiveRun:
     """The run in progress."""
 
     record: RunRecord
     plan: RunPlan
-    rows: np.ndarray
+    rows: np.ndarray  #: the run's rows in the loop's shared block (written by the loop process)
     writer: RowWriter
-    stop: threading.Event
+    loop_run: LoopRun
     stop_reason: str = "aborted on request"
-    thread: threading.Thread | None = None
-    result: LoopResult | None = None
     published: int = 0  #: next tick to publish on telemetry
     run_seq: int = 0  #: telemetry messages published for this run so far
 
@@ -98,24 +99,25 @@ class Daemon:
                         f"{endpoint.option}: refusing to serve {endpoint.text} without CURVE keys "
                         "(give --keys DIR, or --insecure to accept plain TCP)"
                     )
-        self.rig: Rig = create_rig(config.rig_name, config.rig, seed=config.seed)
+        self.loop_spec = LoopSpec(config.rig_name, config.rig, config.seed, config.clock,
+                                  config.safety, config.realtime, config.cpu, config.run.max_ticks)
+        self.loop = LoopProcess.start(self.loop_spec)  # the rig is built there, outputs off
+        self.loop_restarted_at = 0.0
         try:
-            self.caps = self.rig.capabilities()
+            self.caps = self.loop.caps
             self.rig_config_hash = config_hash(self.caps.config)
-            self.clock: Clock = VirtualClock() if config.clock == "virtual" else RealClock()
             # sockets before the journal: a bad endpoint or key leaves nothing on disk
             self.sockets = ServerSockets(bind, telemetry, config.keys)
         except BaseException:
-            self.rig.close()
+            self.loop.close()
             raise
         try:
             self.journal = Journal(config.journal, retention_days=config.retention_days,
                                    retention_mb=config.retention_mb)
         except BaseException:
             self.sockets.close()
-            self.rig.close()
+            self.loop.close()
             raise
-        self.rig_lock = threading.Lock()
         self.active: ActiveRun | None = None
         self.estopped: str | None = None
         self.outputs = "off"
@@ -164,13 +166,15 @@ class Daemon:
         """Answer requests until SIGTERM/SIGINT; then stop the run, idle, close."""
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: self.shutdown_requested.set())
-        # The loop thread waits for the GIL whenever the main thread runs Python; a 1 ms
-        # switch interval (default 5 ms) bounds that wait well under one 12.8 ms tick.
+        # The loop pipe's reader and the journal writer wait for the GIL whenever the main
+        # thread runs Python; a 1 ms switch interval (default 5 ms) bounds that wait, so a
+        # dead loop process or a journal failure is acted on within a tick.
         sys.setswitchinterval(0.001)
         self.journal.apply_retention()
         event(log, "serving", event="serving", endpoint=self.sockets.endpoint,
               telemetry=self.sockets.telemetry_endpoint, rig=self.caps.name,
-              clock=self.config.clock, curve=self.config.keys is not None)
+              clock=self.config.clock, curve=self.config.keys is not None,
+              loop_pid=self.loop.proc.pid, realtime=self.loop.realtime)
         self.write_ready_file()
         self.watchdog.ready()
         poller = zmq.Poller()
@@ -221,14 +225,40 @@ class Daemon:
         active = self.active
         if active is not None:
             self._publish_progress(active)
-            if active.thread is not None and not active.thread.is_alive():
+            if active.loop_run.ended.is_set():
                 self._finish(active)
+        elif not self.loop.alive:
+            self._replace_loop()
         elif (self.outputs == "idle"
               and time.monotonic() - self.idle_since > self.config.run.idle_timeout_s):
-            with self.rig_lock:
-                self.rig.off()
-            self.outputs = "off"
+            self._outputs_off()
             event(log, "outputs off after idle timeout", event="outputs", state="off")
+
+    def _outputs_off(self) -> None:
+        """Outputs off through the loop process; a dead one is replaced, and its
+        replacement sets them off as it starts."""
+        try:
+            self.loop.off()
+        except RigError as exc:
+            log.error("outputs off: %s", exc)
+            self._replace_loop()
+        self.outputs = "off"
+
+    def _replace_loop(self) -> None:
+        """Start a new loop process in place of a dead one (at most every LOOP_RESTART_S)."""
+        if self.loop.alive or time.monotonic() - self.loop_restarted_at < LOOP_RESTART_S:
+            return
+        self.loop_restarted_at = time.monotonic()
+        dead = self.loop.death
+        self.loop.close()
+        try:
+            self.loop = LoopProcess.start(self.loop_spec)
+        except RigError as exc:
+            log.error("the loop process (%s) could not be replaced: %s", dead, exc)
+            return
+        self.outputs = "off"
+        event(log, "loop process replaced; outputs off", event="loop_replaced", was=dead,
+              loop_pid=self.loop.proc.pid)
 
     # -- handlers -------------------------------------------------------------------------
 
@@ -285,14 +315,14 @@ class Daemon:
                                 f"e-stop latched ({self.estopped}); send clear_estop first")
         self._refuse_if_busy()
         self._check_journal()
+        self._check_loop()
         run = self.config.run
         applied, clamped = clamp(requested, run.activation_min, run.activation_max)
-        with self.rig_lock:
-            try:
-                self.rig.begin_run(run_id, applied, options, rate_hz)
-            except RunRefused as exc:
-                code = ErrorCode.BAD_RATE if exc.field == "rate_hz" else ErrorCode.BAD_OPTION
-                raise ProtocolError(code, str(exc)) from None
+        try:
+            self.loop.begin_run(run_id, applied, options, rate_hz)
+        except RunRefused as exc:
+            code = ErrorCode.BAD_RATE if exc.field == "rate_hz" else ErrorCode.BAD_OPTION
+            raise ProtocolError(code, str(exc)) from None
         meta = {
             "run_id": run_id,
             "created": time.time(),
@@ -309,25 +339,21 @@ class Daemon:
         try:
             record = self.journal.create(run_id, meta, requested)
         except BaseException as exc:
-            with self.rig_lock:
-                self.rig.end_run()
+            self.loop.end_run()
             if isinstance(exc, JournalError):
                 raise ProtocolError(ErrorCode.JOURNAL_UNAVAILABLE, f"{exc}; nothing was run") from None
             raise
         plan = RunPlan(run_id, requested, applied, clamped, rate_hz, run.activation_min,
                        settle_ticks=math.floor(run.settle_s * rate_hz + 0.5),
                        late_tolerance_ms=run.late_tolerance_ms)
-        rows = empty_rows(len(requested))
+        rows = self.loop.rows[:len(requested)]
         row_queue: queue.SimpleQueue[int] = queue.SimpleQueue()
-        stop = threading.Event()  # the journal thread sets it too: no motion without a record
-        active = ActiveRun(record, plan, rows,
-                           RowWriter(self.journal, record, rows, row_queue, lambda _: stop.set()), stop)
-        active.thread = threading.Thread(target=self._execute, args=(active, row_queue),
-                                         name=f"run-{run_id}", daemon=True)
-        self.active = active
+        # the journal thread stops the run too: no motion without a record
+        writer = RowWriter(self.journal, record, rows, row_queue, lambda _: self.loop.stop("abort"))
+        loop_run = self.loop.start_run(plan, row_queue)
+        self.active = ActiveRun(record, plan, rows, writer, loop_run)
         self.outputs = "running"
-        active.writer.start()
-        active.thread.start()
+        writer.start()
         event(log, "run started", event="run_start", run_id=run_id, ticks=len(requested),
               rate_hz=rate_hz, clamped_ticks=int(clamped.sum()), options=options)
         return self._run_state(record)
@@ -337,6 +363,15 @@ class Daemon:
         if self.active is not None:
             raise ProtocolError(ErrorCode.BUSY, f"run {self.active.record.run_id!r} is in progress",
                                 {"current_run": self.active.record.run_id})
+
+    def _check_loop(self) -> None:
+        """Refuse a new run while the loop process is dead and not yet replaced."""
+        if not self.loop.alive:
+            self._replace_loop()
+        if not self.loop.alive:
+            raise ProtocolError(ErrorCode.INTERNAL,
+                                f"the loop process is not running ({self.loop.death}); the "
+                                f"daemon tries to restart it every {LOOP_RESTART_S:g} s")
 
     def _check_journal(self) -> None:
         """Refuse a new run while the journal cannot be written (never move the motors
@@ -465,7 +500,7 @@ class Daemon:
             raise ProtocolError(ErrorCode.NOT_RUNNING,
                                 f"run {record.run_id!r} is not running (state {record.state})")
         active.stop_reason = "aborted on request"
-        active.stop.set()
+        self.loop.stop("abort")
         event(log, "abort requested", event="abort", run_id=record.run_id)
         return self._run_state(record)
 
@@ -478,11 +513,9 @@ class Daemon:
         if self.active is not None:
             aborted = self.active.record.run_id
             self.active.stop_reason = f"e-stop: {reason}"
-            self.active.stop.set()
+            self.loop.stop("estop")  # the loop process sets the outputs off at its next tick
         else:
-            with self.rig_lock:
-                self.rig.off()
-            self.outputs = "off"
+            self._outputs_off()
         event(log, "e-stop latched", event="estop", reason=reason, aborted_run=aborted)
         return {"estopped": True, "reason": reason, "aborted_run": aborted}
 
@@ -527,31 +560,15 @@ class Daemon:
             body["summary"] = record.summary
         return body
 
-    def _execute(self, active: ActiveRun, row_queue: queue.SimpleQueue[int]) -> None:
-        """The run thread: real-time settings, the loop, idle outputs."""
-        for line in apply_realtime(self.config.realtime and self.config.clock == "real",
-                                   self.config.cpu):
-            log.info("run %s: %s", active.record.run_id, line)
-        guard = SafetyGuard(self.config.safety)
-        with self.rig_lock, GcPaused(self.config.realtime):
-            try:
-                active.result = run_loop(self.rig, self.clock, active.plan, active.rows,
-                                         row_queue, active.stop, guard)
-            finally:
-                try:
-                    self.rig.end_run()
-                except Exception:
-                    log.exception("run %s: end_run failed", active.record.run_id)
-
     def _finish(self, active: ActiveRun) -> None:
-        """Main thread, after the run thread ended: wait for the journal, write the summary."""
+        """Main thread, after the loop ended the run: wait for the journal, write the summary."""
         active.writer.join()
-        result = active.result or LoopResult("faulted", 0, "internal", "the run thread died")
+        result = active.loop_run.result
+        assert result is not None  # set before `ended`
         journal_error = active.writer.error
         if self.estopped is not None or journal_error is not None:
             # after an e-stop, or with no record being kept, the outputs go off
-            with self.rig_lock:
-                self.rig.off()
+            self._outputs_off()
         state = result.state
         fault = None
         if result.fault_code:
@@ -563,7 +580,7 @@ class Daemon:
             message = f"journal write failed: {journal_error}"
             state, fault = "faulted", {"code": "journal_error", "message": message}
             n_rows = result.rows  # every row the loop logged is kept, in memory
-            memory = MemoryCopy(active.plan.requested, active.rows[:n_rows])
+            memory = MemoryCopy(active.plan.requested, active.rows[:n_rows].copy())
         rows = active.rows[:n_rows]
         summary = summarise(rows, state, {
             "fault": fault,
@@ -577,12 +594,13 @@ class Daemon:
         self.journal.finish(active.record, summary, memory)
         self._publish_progress(active, final=True)
         self.active = None
-        off = self.estopped or journal_error is not None or result.fault_code == "idle_failed"
+        off = (self.estopped or journal_error is not None
+               or result.fault_code in ("idle_failed", "loop_died"))
         self.outputs = "off" if off else "idle"
         self.idle_since = time.monotonic()
         event(log, "run ended", event="run_end", run_id=active.record.run_id, state=state,
               rows=n_rows, reward_mm=summary["reward_mm"], fault=fault,
-              outputs=self.outputs, timing=result.timing,
+              outputs=self.outputs, timing=result.timing, t0_monotonic_ns=result.started_ns,
               in_memory=active.record.memory is not None)
         try:
             self.journal.apply_retention()
@@ -635,13 +653,11 @@ class Daemon:
         try:
             if active is not None:
                 active.stop_reason = "aborted: daemon shutting down"
-                active.stop.set()
-                if active.thread is not None:
-                    active.thread.join()
+                self.loop.stop("abort")
+                active.loop_run.ended.wait()
                 self._finish(active)
         finally:
-            with self.rig_lock:
-                self.rig.close()
+            self.loop.close()  # the loop process sets the outputs off and exits
             self.outputs = "off"
             event(log, "daemon stopped; outputs idled then closed", event="stopped")
             self.sockets.close()

@@ -92,9 +92,9 @@ def test_late_tick_is_recorded_and_the_grid_kept() -> None:
 
 def test_a_late_start_is_flagged() -> None:
     class LateWake(VirtualClock):
-        def sleep_until(self, deadline_ns: int) -> None:
+        def sleep_until(self, deadline_ns: int, stop: threading.Event | None = None) -> bool:
             late = 3_000_000 if deadline_ns == round(5 * PERIOD_NS) else 0  # wakes 3 ms late
-            super().sleep_until(deadline_ns + late)
+            return super().sleep_until(deadline_ns + late, stop)
 
     clock = LateWake()
     result, rows, _ = execute(create_rig("fake"), clock, plan_for(np.full((10, 3), 0.5)))

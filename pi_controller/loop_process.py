@@ -1,0 +1,479 @@
+"""The fixed-rate loop in a process of its own (docs/design.md §3 and §5).
+
+The server starts one loop process at start-up (`LoopProcess.start`). The loop process
+owns the rig — on a Pi the GPIO, SPI and I²C handles belong to the process that drives
+them — and runs every tick with `pi_controller.loop.run_loop` and its safety guard, at
+real-time priority where the system allows it. The server keeps the sockets, the
+journal and the telemetry; what the server does (a fetch of a big run decoding,
+copying and encoding under its interpreter lock) no longer delays a tick.
+
+Between the two:
+
+- a shared-memory block of `max_ticks` rows (`protocol.columns.ROW_DTYPE`): the loop
+  writes run rows into it, the server's journal writer, `fetch` and telemetry read
+  them. One block for the process's lifetime, a run's rows from row 0, so there is
+  no ring to wrap: a run never has more rows than the block.
+- a pipe (`multiprocessing.Pipe`, pickled tuples) for commands and reports:
+
+      server → loop   ("begin", run_id, applied, options, rate_hz)   reply ("ok", None)
+                      ("run", plan)                                  reports ("rows", n) …
+                                                                     then ("ended", result)
+                      ("stop", "abort" | "estop")                    during a run
+                      ("end_run",) ("idle", tension) ("off",)        reply ("ok", None)
+                      ("quit",)                                      outputs off, exit
+      loop → server   ("ready", capabilities, realtime_lines) | ("failed", error) at start
+                      ("error", error) instead of ("ok", None) when a command raised
+
+  `("rows", n)` (n rows of the run are written) goes at most every PROGRESS_S of wall
+  time, so a simulated rig on the virtual clock sends a few hundred a second, not one
+  per row; the pipe's write is also what makes the rows visible to the server.
+
+Failure modes. The loop process dies: the server's reader thread sees the pipe close
+at once, ends the run `faulted` (`loop_died`, rows kept up to the last report) and the
+server starts a replacement, whose first act is to set the outputs off. The server dies:
+the loop sees the pipe close at its next tick (or while it waits between runs), sets the
+outputs off and exits. SIGTERM or SIGINT to the loop process (systemd stopping the
+service signals every process of the unit): it ends the run at its next tick, sets the
+outputs off and exits.
+
+Why `spawn`: the server has ZeroMQ's I/O threads running by the time a replacement is
+needed; forking a threaded process copies locks in whatever state they are, while a
+spawned interpreter starts clean and imports only the loop and the rig.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import queue
+import signal
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from multiprocessing.shared_memory import SharedMemory
+from typing import Any
+
+import numpy as np
+
+from pi_controller import errors
+from pi_controller.clock import Clock, RealClock, VirtualClock
+from pi_controller.errors import RigError, RunRefused
+from pi_controller.logs import event, setup_logging
+from pi_controller.loop import DONE, GcPaused, LoopResult, RunPlan, apply_realtime, run_loop
+from pi_controller.rig import Rig, RigCapabilities
+from pi_controller.rigs import create_rig
+from pi_controller.safety import SafetyGuard, SafetyLimits
+from protocol.columns import ROW_DTYPE
+
+log = logging.getLogger("g2p.loop_process")
+
+PROGRESS_S = 0.005  #: shortest wall time between two ("rows", n) reports, s
+START_TIMEOUT_S = 60.0  #: how long the server waits for a new loop process to be ready, s
+REPLY_TIMEOUT_S = 10.0  #: how long the server waits for the answer to a command, s
+QUIT_TIMEOUT_S = 10.0  #: how long `close` waits for the loop process to exit, s
+IDLE_POLL_S = 0.5  #: between runs, how often the loop process looks for a signal, s
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """What the loop process needs to build its rig and run the loop."""
+
+    rig_name: str
+    rig_config: Mapping[str, Any]
+    seed: int
+    clock: str  #: "real" or "virtual"
+    safety: SafetyLimits
+    realtime: bool  #: try SCHED_FIFO (and gc off during runs)
+    cpu: int | None  #: pin the loop process to this CPU
+    max_ticks: int  #: rows of the shared block: the longest run
+
+
+# -- errors across the pipe --------------------------------------------------------------
+
+
+def error_to_wire(exc: BaseException) -> tuple[str, str, str | None]:
+    """(class name, message, RunRefused field) of an error, for the pipe (some of the
+    daemon's error classes take arguments that pickling would lose)."""
+    return type(exc).__name__, str(exc), getattr(exc, "field", None)
+
+
+def error_from_wire(wire: tuple[str, str, str | None]) -> RigError:
+    """The error to raise in the server: the same class when it is a one-message class of
+    `pi_controller.errors`, RunRefused with its field, else a RigError with the message."""
+    name, message, field = wire
+    if name == "RunRefused":
+        return RunRefused(message, field=field)
+    cls = getattr(errors, name, None)
+    if isinstance(cls, type) and issubclass(cls, RigError) and name != "RigFault":
+        return cls(message)
+    return RigError(f"{name}: {message}")
+
+
+# -- the loop process --------------------------------------------------------------------
+
+
+class CommandStop:
+    """The stop flag of a run in the loop process: set by a ("stop", kind) command, by the
+    pipe closing (the server is gone: kind "server_gone") or by SIGTERM/SIGINT ("signal").
+    `wait` is the loop's wait for its next deadline, so a command ends it at once."""
+
+    def __init__(self, conn: Connection, signalled: threading.Event) -> None:
+        self.conn = conn
+        self.signalled = signalled
+        self.kind: str | None = None
+
+    def is_set(self) -> bool:
+        if self.kind is None:
+            if self.signalled.is_set():
+                self.kind = "signal"
+            elif self.conn.poll():
+                self._take()
+        return self.kind is not None
+
+    def wait(self, timeout: float | None = None) -> bool:
+        if self.kind is None and not self.signalled.is_set() and self.conn.poll(timeout):
+            self._take()
+        return self.is_set()
+
+    def _take(self) -> None:
+        try:
+            message = self.conn.recv()
+        except (EOFError, OSError):
+            self.kind = "server_gone"
+            return
+        if message[0] == "stop":
+            self.kind = str(message[1])
+        else:
+            log.error("loop process: %r during a run ignored", message[0])
+
+
+class ProgressSink:
+    """The loop's RowSink in the loop process: reports ("rows", n) at most every PROGRESS_S."""
+
+    def __init__(self, conn: Connection) -> None:
+        self.conn = conn
+        self.rows = 0
+        self._sent_at = 0.0
+
+    def put(self, item: int) -> None:
+        if item == DONE:
+            return  # the ("ended", result) report carries the final count
+        self.rows = item + 1
+        now = time.monotonic()
+        if now - self._sent_at >= PROGRESS_S:
+            self.conn.send(("rows", self.rows))
+            self._sent_at = now
+
+
+def _open(spec: LoopSpec, conn: Connection, shm_name: str) -> tuple[Rig, SharedMemory] | None:
+    """Build the rig (outputs off), attach the shared rows; report ready or failed."""
+    try:
+        rig = create_rig(spec.rig_name, spec.rig_config, seed=spec.seed)
+    except BaseException as exc:
+        conn.send(("failed", error_to_wire(exc)))
+        return None
+    try:
+        rig.off()  # a replacement starts from a known state, whatever its predecessor left
+        caps = rig.capabilities()
+        shm = SharedMemory(name=shm_name)
+    except BaseException as exc:
+        rig.close()
+        conn.send(("failed", error_to_wire(exc)))
+        return None
+    lines = apply_realtime(spec.realtime and spec.clock == "real", spec.cpu)
+    for line in lines:
+        log.info("loop process: %s", line)
+    conn.send(("ready", caps, lines))
+    return rig, shm
+
+
+def _run(rig: Rig, clock: Clock, spec: LoopSpec, conn: Connection, rows: np.ndarray,
+         plan: RunPlan, signalled: threading.Event) -> str | None:
+    """One run; returns the stop kind that ended it (None: it ran to its end or faulted)."""
+    stop = CommandStop(conn, signalled)
+    sink = ProgressSink(conn)
+    with GcPaused(spec.realtime):
+        try:
+            result = run_loop(rig, clock, plan, rows, sink, stop, SafetyGuard(spec.safety))
+        finally:
+            try:
+                rig.end_run()
+            except Exception:
+                log.exception("run %s: end_run failed", plan.run_id)
+    if stop.kind in ("estop", "server_gone", "signal"):
+        try:
+            rig.off()  # an e-stop, or nobody left to journal the run: outputs off
+        except Exception:
+            log.exception("run %s: setting the outputs off failed", plan.run_id)
+    if stop.kind != "server_gone":
+        conn.send(("ended", result))
+    return stop.kind
+
+
+def _command(rig: Rig, message: tuple[Any, ...]) -> None:
+    """Carry out one command received between runs."""
+    kind = message[0]
+    if kind == "begin":
+        rig.begin_run(message[1], message[2], message[3], message[4])
+    elif kind == "end_run":
+        rig.end_run()
+    elif kind == "idle":
+        rig.idle(message[1])
+    elif kind == "off":
+        rig.off()
+    elif kind != "stop":  # a stop that arrived after its run ended is moot
+        raise RigError(f"unknown loop command {kind!r}")
+
+
+def child_main(conn: Connection, spec: LoopSpec, shm_name: str) -> None:
+    """The loop process: build the rig, then serve commands until quit or the pipe closes."""
+    setup_logging()
+    signalled = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: signalled.set())
+    opened = _open(spec, conn, shm_name)
+    if opened is None:
+        return
+    rig, shm = opened
+    rows = np.ndarray((spec.max_ticks,), dtype=ROW_DTYPE, buffer=shm.buf)
+    clock: Clock = VirtualClock() if spec.clock == "virtual" else RealClock()
+    why = "quit"
+    try:
+        while True:
+            if signalled.is_set():
+                why = "signal"
+                break
+            try:
+                if not conn.poll(IDLE_POLL_S):
+                    continue
+                message = conn.recv()
+            except (EOFError, OSError):
+                why = "server_gone"
+                break
+            if message[0] == "quit":
+                break
+            if message[0] == "run":
+                ended_by = _run(rig, clock, spec, conn, rows, message[1], signalled)
+                if ended_by in ("server_gone", "signal"):
+                    why = ended_by
+                    break
+                continue
+            try:
+                _command(rig, message)
+                conn.send(("ok", None))
+            except Exception as exc:
+                conn.send(("error", error_to_wire(exc)))
+    except (BrokenPipeError, ConnectionResetError):
+        why = "server_gone"
+    finally:
+        try:
+            rig.close()  # outputs off
+        finally:
+            del rows
+            shm.close()
+            event(log, "loop process exits; outputs off", event="loop_exit", why=why)
+
+
+# -- the server's side -------------------------------------------------------------------
+
+
+class LoopRun:
+    """One run in the loop process, seen from the server.
+
+    Written by the pipe's reader thread only: `rows_done` (rows written to the shared
+    block, from the reports), `result` and `ended` (set once, last). `row_queue` gets
+    n − 1 for every report and DONE at the end, as the in-thread loop put them (the
+    journal writer drains it).
+    """
+
+    def __init__(self, run_id: str, row_queue: queue.SimpleQueue[int]) -> None:
+        self.run_id = run_id
+        self.row_queue = row_queue
+        self.rows_done = 0
+        self.result: LoopResult | None = None
+        self.ended = threading.Event()
+
+    def report(self, n: int) -> None:
+        self.rows_done = n
+        self.row_queue.put(n - 1)
+
+    def end(self, result: LoopResult) -> None:
+        if self.ended.is_set():
+            return
+        if result.rows > self.rows_done:
+            self.report(result.rows)
+        self.result = result
+        self.row_queue.put(DONE)
+        self.ended.set()
+
+
+class LoopProcess:
+    """The server's handle on the loop process: rig commands, runs, the shared rows."""
+
+    def __init__(self, spec: LoopSpec, proc: multiprocessing.process.BaseProcess,
+                 conn: Connection, shm: SharedMemory, caps: RigCapabilities,
+                 realtime: list[str]) -> None:
+        self.spec = spec
+        self.proc = proc
+        self.caps = caps
+        self.realtime = realtime  #: what the loop process reported about SCHED_FIFO / affinity
+        self._conn = conn
+        self._shm = shm  # unlinked already; the mapping lives as long as this handle
+        self.rows = np.ndarray((spec.max_ticks,), dtype=ROW_DTYPE, buffer=shm.buf)
+        self._send_lock = threading.Lock()
+        self._replies: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
+        self.run: LoopRun | None = None
+        self.death: str | None = None  #: why the loop process is gone, once it is
+        self._reader = threading.Thread(target=self._read, name="loop-pipe", daemon=True)
+        self._reader.start()
+
+    @classmethod
+    def start(cls, spec: LoopSpec, timeout_s: float = START_TIMEOUT_S) -> LoopProcess:
+        """Spawn the loop process and wait until its rig is built (outputs off).
+
+        Raises the rig's own error (ConfigError, DeviceError, …) if it cannot be built."""
+        ctx = multiprocessing.get_context("spawn")
+        shm = SharedMemory(create=True, size=max(1, spec.max_ticks) * ROW_DTYPE.itemsize)
+        try:
+            conn, child_conn = ctx.Pipe()
+            proc = ctx.Process(target=child_main, args=(child_conn, spec, shm.name),
+                               name="g2p-loop", daemon=True)
+            proc.start()
+            child_conn.close()
+            try:
+                if not conn.poll(timeout_s):
+                    proc.kill()
+                    raise RigError(f"the loop process did not start within {timeout_s:g} s")
+                message = conn.recv()
+            except EOFError:
+                proc.join(5)
+                raise RigError(f"the loop process exited while starting "
+                               f"({describe_exit(proc.exitcode)})") from None
+        finally:
+            shm.unlink()  # both processes have it mapped (or the start failed): no name left
+        if message[0] != "ready":
+            proc.join(5)
+            conn.close()
+            raise error_from_wire(message[1])
+        return cls(spec, proc, conn, shm, message[1], message[2])
+
+    @property
+    def alive(self) -> bool:
+        return self.death is None
+
+    # -- commands ----------------------------------------------------------------------
+
+    def _send(self, message: tuple[Any, ...]) -> None:
+        with self._send_lock:
+            try:
+                self._conn.send(message)
+            except (OSError, ValueError) as exc:
+                raise RigError(f"the loop process is gone ({self.death or exc})") from None
+
+    def _call(self, *message: Any) -> None:
+        """Send a command between runs and wait for its answer; raise what the rig raised."""
+        if self.run is not None:
+            raise RigError(f"loop command {message[0]!r} during run {self.run.run_id!r}")
+        if self.death is not None:
+            raise RigError(f"the loop process is gone ({self.death})")
+        self._send(message)
+        try:
+            reply = self._replies.get(timeout=REPLY_TIMEOUT_S)
+        except queue.Empty:
+            raise RigError(f"the loop process did not answer {message[0]!r} within "
+                           f"{REPLY_TIMEOUT_S:g} s") from None
+        if reply[0] == "died":
+            raise RigError(f"the loop process is gone ({self.death})")
+        if reply[0] == "error":
+            raise error_from_wire(reply[1])
+
+    def begin_run(self, run_id: str, applied: np.ndarray, options: Mapping[str, Any],
+                  rate_hz: float) -> None:
+        """`Rig.begin_run` in the loop process (RunRefused naming the field)."""
+        self._call("begin", run_id, applied, dict(options), rate_hz)
+
+    def end_run(self) -> None:
+        self._call("end_run")
+
+    def off(self) -> None:
+        self._call("off")
+
+    def start_run(self, plan: RunPlan, row_queue: queue.SimpleQueue[int]) -> LoopRun:
+        """Start `plan` (after `begin_run`); its rows fill `self.rows` from row 0."""
+        if len(plan.applied) > self.spec.max_ticks:
+            raise RigError(f"run of {len(plan.applied)} ticks is longer than the loop's "
+                           f"{self.spec.max_ticks}")
+        run = LoopRun(plan.run_id, row_queue)
+        self.run = run
+        try:
+            self._send(("run", plan))
+        except RigError:
+            self.run = None
+            raise
+        return run
+
+    def stop(self, kind: str) -> None:
+        """Ask the run in progress to stop at its next tick: "abort" leaves the outputs at
+        idle tension, "estop" sets them off. A stop after the run ended is moot."""
+        if self.run is not None and self.death is None:
+            try:
+                self._send(("stop", kind))
+            except RigError:
+                pass  # the reader thread ends the run as faulted
+
+    def close(self) -> None:
+        """Let the loop process set the outputs off and exit (killed if it does not)."""
+        if self.death is None:
+            try:
+                self._send(("quit",))
+            except RigError:
+                pass
+        self.proc.join(QUIT_TIMEOUT_S)
+        if self.proc.is_alive():
+            log.error("the loop process did not exit; killing it")
+            self.proc.kill()
+            self.proc.join()
+        self._conn.close()
+        self._reader.join(QUIT_TIMEOUT_S)
+
+    # -- the reader thread -------------------------------------------------------------
+
+    def _read(self) -> None:
+        while True:
+            try:
+                message = self._conn.recv()
+            except (EOFError, OSError):
+                break
+            kind = message[0]
+            run = self.run
+            if kind == "rows" and run is not None:
+                run.report(message[1])
+            elif kind == "ended" and run is not None:
+                self.run = None
+                run.end(message[1])
+            else:
+                self._replies.put(message)
+        self.proc.join(1.0)
+        self.death = describe_exit(self.proc.exitcode)
+        self._replies.put(("died",))
+        run, self.run = self.run, None
+        if run is not None:
+            event(log, "the loop process died during a run", event="loop_died",
+                  run_id=run.run_id, exit=self.death)
+            run.end(LoopResult("faulted", run.rows_done, "loop_died",
+                               f"the loop process died during the run ({self.death}); "
+                               "rows up to its last report are kept"))
+
+
+def describe_exit(exitcode: int | None) -> str:
+    """A process's exit in words: "exit status 1", "killed by SIGKILL", "still running"."""
+    if exitcode is None:
+        return "still running"
+    if exitcode < 0:
+        try:
+            return f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exit status {exitcode}"
