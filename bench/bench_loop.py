@@ -1,38 +1,38 @@
-"""Benchmark: the daemon's fixed-rate loop on the real clock, with a client fetching logs.
+"""Benchmark: the daemon's 78 Hz loop on the real clock, with the server idle and loaded.
 
-The daemon (`g2p-pi serve --rig fake --clock real`, a LocalDaemon subprocess with CURVE)
-first stores a 10,000-row run: the log a host fetches. Every measured run then has the
-journal writer appending its rows and this process polling its status every 50 ms
-(RigClient.wait), and, depending on the case, a client thread here that fetches the
-stored run's full log and polls daemon status once per fetch:
+The daemon (`g2p-pi serve --rig fake --clock real`, a LocalDaemon subprocess with CURVE;
+its loop runs in a process of its own, pi_controller/loop_process.py) first stores a
+23,400-row run (300 s of a 78 Hz run, stored at 1000 Hz): the previous run a host
+fetches. Then, side by side in this one bench run:
 
-  {rig}_78hz_10s_no_fetch          no fetch thread: the baseline;
-  {rig}_78hz_60s_fetch_1hz         4,680 ticks, one full fetch a second (a host fetching
-                                   a log per run fetches far less often): the floor;
-  {rig}_78hz_10s_fetch_saturating  fetches back to back (~80 a second, ~1.6 MB each):
-                                   a stress reference, no floor;
-  {rig}_sweep_<R>hz_10s_fetch_1hz  10 s at each of SWEEP_RATES_HZ, fetch thread at 1 Hz;
-  {rig}_max_rate_no_overrun        the highest rate (78 Hz run or sweep) with no overrun
-                                   and lateness p99 under 2 ms.
+  {rig}_78hz_60s_no_load   60 s at 78 Hz; nothing but this process waiting for the run
+                           (status every 50 ms) and the stall probe;
+  {rig}_78hz_60s_loaded    the same 60 s with three client processes beside it: one
+                           fetching the stored run back to back (each fetch three
+                           requests of ≤ 10,000 rows), one subscribed to telemetry, one
+                           polling status at 20 Hz. Floor: lateness p99 ≤ 0.5 ms, and
+                           ≤ 1.5× the no-load p99;
+  {rig}_78hz_60s_loaded_stalls   the loaded run's overruns and late ticks against the
+                           stall probe. Floor: no overrun the probe did not also see;
+  {rig}_sweep_<R>hz_10s_loaded   10 s at each of SWEEP_RATES_HZ under the same load;
+  {rig}_max_rate_no_overrun      the highest rate (78 Hz or sweep) with no overrun and
+                           lateness p99 under 2 ms, under load.
 
-A row's median/min/max are of the tick periods (differences of `t_start_s` in the
-fetched log); lateness p50/p99/max, late ticks, overruns, period standard deviation
-and achieved rate come from the run summary (`summary["timing"]`); late_episodes counts
-runs of consecutive ticks started more than 2 ms late (one stall makes several overruns,
-as the loop then runs the missed ticks of the grid back to back).
+The stall probe (bench/loop_load.py) is a process of its own beside every measured run:
+it wakes every 1 ms with the loop's real-time settings and records how late, on the
+clock of the loop's rows. An overrun or late tick of the loop is "seen by the probe"
+when a probe wake more than 2 ms late overlaps [its deadline − one period, its end +
+one period]: the whole machine paused. One not seen is a stall of ours.
 
-Floor (this noisy 2-core machine): at 78 Hz over 60 s with the 1 Hz fetch thread,
-lateness p99 under 2 ms and no overrun.
+A row's median/min/max are of the tick periods (differences of `t_start_s`); lateness
+percentiles, late ticks and overruns come from the run summary (`summary["timing"]`).
+Lateness is a tick's start minus its deadline: the loop sleeps, then spins the last 1 ms.
 
-Activations are held at the idle tension 0.15: the loop's timing does not depend on the
-values, and on hardware the leg stays still.
-
-The fake rig has NO power-sampling thread (the hardware rig samples three INA219s in a
-thread of the daemon), and that thread cannot be added from outside the daemon; the
-fake rows say so. The hardware variant measures the real thing: on a Pi, set
-G2P_BENCH_HARDWARE=1 and G2P_BENCH_CONFIG=/path/to/rig.toml (a hardware config as in
-deploy/rig.example.toml; its `[run] max_rate_hz` and the power sampling rate cap the
-sweep) and the same cases run again with `--rig hardware`, after the fake ones.
+G2P_BENCH_LOOP_S=10 shortens the two 78 Hz runs (the floors are stated for 60 s; the
+case names carry the duration). Activations are held at the idle tension 0.15 (the
+loop's timing does not depend on them; on hardware the leg stays still). The fake rig
+has no power-sampling thread; on a Pi, G2P_BENCH_HARDWARE=1 with
+G2P_BENCH_CONFIG=/path/to/rig.toml runs the same cases again with `--rig hardware`.
 
 Run directly (`python -m bench.bench_loop`) or through `python -m bench`.
 """
@@ -40,9 +40,7 @@ Run directly (`python -m bench.bench_loop`) or through `python -m bench`.
 from __future__ import annotations
 
 import os
-import statistics
 import tempfile
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,20 +49,23 @@ from typing import Any
 import numpy as np
 
 from bench.common import failed_row, row
+from bench.loop_load import PROBE_STALL_MS, Beside, Probe, load_main, probe_main
 from host_learner.client import RigClient
 from host_learner.local_daemon import KeySet, LocalDaemon
+from protocol.columns import FLAG_LATE, FLAG_OVERRUN
 
 BENCH = "loop"
 RATE_HZ = 78.0
-MAIN_S = 60.0  #: the floor run at 78 Hz, s (4,680 ticks)
-SIDE_S = 10.0  #: the no-fetch and saturating runs at 78 Hz, s
+MAIN_S = float(os.environ.get("G2P_BENCH_LOOP_S", "60"))  #: each 78 Hz run, s
 SWEEP_RATES_HZ = (150.0, 300.0, 500.0, 1000.0)
 SWEEP_S = 10.0  #: each sweep run, s
-FETCH_INTERVAL_S = 1.0  #: the paced fetch thread: one full fetch a second
-STORED_ROWS = 10_000  #: rows of the run the fetch thread fetches (one default fetch chunk)
-STORED_RATE_HZ = 1000.0  #: its rate, to store it quickly (10 s)
+STORED_ROWS = 23_400  #: rows of the run the fetching client fetches (300 s at 78 Hz)
+STORED_RATE_HZ = 1000.0  #: its rate, to store it quickly (23.4 s)
 IDLE_TENSION = 0.15
-P99_FLOOR_MS = 2.0
+P99_FLOOR_MS = 0.5  #: the floor on the loaded run's lateness p99
+RATIO_FLOOR = 1.5  #: the floor on loaded p99 / no-load p99
+SUSTAINED_P99_MS = 2.0  #: a rate is sustained with no overrun and p99 under this
+LOAD_ROLES = ("fetch", "telemetry", "status")
 
 #: The fake rig allows up to 1000 Hz; the daemon's default cap is 200 Hz.
 FAKE_CONFIG = "[run]\nmax_rate_hz = 1000.0\n"
@@ -75,118 +76,113 @@ POWER_SAMPLER = {
 }
 
 
-class FetchLoad(threading.Thread):
-    """A client thread: a full fetch of `run_id`, one status poll, wait out `interval_s`
-    since the fetch began (0: back to back), again, until stopped."""
-
-    def __init__(self, endpoint: str, keys: KeySet, run_id: str, interval_s: float) -> None:
-        super().__init__(name="fetch-load", daemon=True)
-        self.endpoint = endpoint
-        self.keys = keys
-        self.run_id = run_id
-        self.interval_s = interval_s
-        self.stop = threading.Event()
-        self.fetch_s: list[float] = []
-        self.rows = 0
-        self.error: BaseException | None = None
-
-    def run(self) -> None:
-        try:
-            with RigClient(self.endpoint, self.keys.client_keys(), timeout_s=30.0) as client:
-                while not self.stop.is_set():
-                    start = time.perf_counter()
-                    result = client.fetch(self.run_id)
-                    self.fetch_s.append(time.perf_counter() - start)
-                    self.rows += len(result.columns["tick"])
-                    client.status()
-                    self.stop.wait(max(0.0, self.interval_s - (time.perf_counter() - start)))
-        except BaseException as exc:  # reported by measure()
-            self.error = exc
-
-
 @dataclass
 class Measured:
-    """One run on the real clock: its summary timing and the periods from its log."""
+    """One run on the real clock: its summary timing, its rows, what ran beside it."""
 
     rate_hz: float
     ticks: int
     wall_s: float
     timing: dict[str, Any]
-    periods_s: list[float]
+    columns: dict[str, np.ndarray]
+    t0_ns: int  #: the run's first deadline, CLOCK_MONOTONIC ns
     state: str
-    load: dict[str, Any]
+    probe: Probe
+    load: list[dict[str, Any]]
+
+    @property
+    def periods_s(self) -> list[float]:
+        return np.diff(self.columns["t_start_s"]).tolist()
+
+    @property
+    def p99_ms(self) -> float:
+        return float(self.timing["lateness_p99_ms"])
 
     @property
     def sustained(self) -> bool:
         return (self.state == "complete" and self.timing["overruns"] == 0
-                and self.timing["lateness_p99_ms"] < P99_FLOOR_MS)
+                and self.p99_ms < SUSTAINED_P99_MS)
+
+    def unseen(self, flag: int) -> tuple[int, int]:
+        """(ticks with `flag`, those of them the stall probe did not see)."""
+        cols = self.columns
+        ticks = np.flatnonzero(cols["flags"] & flag)
+        period_ns = 1e9 / self.rate_hz
+        missed = 0
+        for k in ticks:
+            deadline = self.t0_ns + cols["t_start_s"][k] * 1e9 - cols["lateness_ms"][k] * 1e6
+            end = self.t0_ns + cols["t_end_s"][k] * 1e9
+            if not self.probe.saw(int(deadline - period_ns), int(end + period_ns)):
+                missed += 1
+        return len(ticks), missed
 
     def extras(self) -> dict[str, Any]:
         t = self.timing
-        return {
-            "rate_hz": self.rate_hz,
-            "ticks": self.ticks,
-            "state": self.state,
-            "period_std_ms": t.get("period_std_ms"),
-            "achieved_rate_hz": t.get("achieved_rate_hz"),
-            "lateness_p50_ms": t["lateness_p50_ms"],
-            "lateness_p99_ms": t["lateness_p99_ms"],
-            "lateness_max_ms": t["lateness_max_ms"],
-            "late_ticks": t["late_ticks"],
-            "overruns": t["overruns"],
-            "run_wall_s": round(self.wall_s, 2),
-            **self.load,
+        extras: dict[str, Any] = {
+            "rate_hz": self.rate_hz, "ticks": self.ticks, "state": self.state,
+            "period_std_ms": t.get("period_std_ms"), "achieved_rate_hz": t.get("achieved_rate_hz"),
+            "lateness_p50_ms": t["lateness_p50_ms"], "lateness_p99_ms": t["lateness_p99_ms"],
+            "lateness_max_ms": t["lateness_max_ms"], "late_ticks": t["late_ticks"],
+            "overruns": t["overruns"], "run_wall_s": round(self.wall_s, 2),
+            "probe_wakes": self.probe.wakes, "probe_late_p99_ms": round(self.probe.late_p99_ms, 4),
+            "probe_late_max_ms": round(self.probe.late_max_ms, 3),
+            "probe_stalls": len(self.probe.stalls_ns),
         }
+        for report in self.load:
+            role = report["role"]
+            extras |= {f"{role}_{k}": v for k, v in report.items() if k != "role"}
+        return extras
+
+
+def run_id_t0(daemon: LocalDaemon, run_id: str) -> int:
+    """The run's first deadline (CLOCK_MONOTONIC ns), from the daemon's run_end event."""
+    for e in daemon.log_events():
+        if e.get("event") == "run_end" and e.get("run_id") == run_id:
+            return int(e["t0_monotonic_ns"])
+    raise RuntimeError(f"run {run_id}: no run_end event in the daemon's log")
 
 
 def measure(daemon: LocalDaemon, client: RigClient, run_id: str, rate_hz: float,
-            duration_s: float, fetch_interval_s: float | None) -> Measured:
-    """Run `duration_s` of idle-tension activations at `rate_hz`; with a fetch thread
-    pacing full fetches of the stored run at `fetch_interval_s` (None: no thread)."""
+            duration_s: float, loaded: bool) -> Measured:
+    """Run `duration_s` of idle-tension activations at `rate_hz` with the stall probe
+    beside it, and with `loaded` the three load clients of the module docstring."""
     ticks = round(duration_s * rate_hz)
-    activations = np.full((ticks, 3), IDLE_TENSION)
-    load = None
-    if fetch_interval_s is not None:
-        load = FetchLoad(daemon.endpoint, daemon.keys, "stored", fetch_interval_s)
-        load.start()
+    beside = Beside()
+    beside.start(probe_main)
+    if loaded:
+        for role in LOAD_ROLES:
+            beside.start(load_main, role, daemon.endpoint, daemon.keys, "stored")
     try:
+        time.sleep(2.0)  # the processes beside it are up (spawn imports) before the run
         start = time.perf_counter()
-        client.start_run(run_id, activations, rate_hz=rate_hz)
+        client.start_run(run_id, np.full((ticks, 3), IDLE_TENSION), rate_hz=rate_hz)
         client.wait(run_id, timeout_s=duration_s * 3 + 30)
         wall = time.perf_counter() - start
     finally:
-        if load is not None:
-            load.stop.set()
-            load.join(30)
+        probe, *load = beside.stop()
+    failed = [r for r in load if "error" in r]
+    if failed:
+        raise RuntimeError(f"the {failed[0]['role']} client failed: {failed[0]['error']}")
+    if loaded and not next(r for r in load if r["role"] == "fetch")["fetches"]:
+        raise RuntimeError(f"run {run_id}: the fetching client fetched nothing")
     result = client.fetch(run_id)
-    stats: dict[str, Any] = {"fetch_interval_s": fetch_interval_s}
-    if load is not None:
-        if load.error is not None:
-            raise RuntimeError(f"the fetch thread failed: {load.error!r}")
-        if not load.fetch_s:
-            raise RuntimeError(f"run {run_id}: the fetch thread fetched nothing")
-        stats |= {"fetches": len(load.fetch_s),
-                  "fetched_rows_per_s": round(load.rows / wall),
-                  "fetch_median_s": round(statistics.median(load.fetch_s), 4)}
-    late = result.columns["lateness_ms"] > P99_FLOOR_MS  # the daemon's default late tolerance
-    stats["late_episodes"] = int(np.count_nonzero(late[1:] & ~late[:-1]) + int(late[:1].sum()))
-    periods = np.diff(result.columns["t_start_s"]).tolist()
-    return Measured(rate_hz, ticks, wall, dict(result.summary["timing"]), periods,
-                    result.state, stats)
-
-
-def realtime_lines(daemon: LocalDaemon, run_id: str) -> list[str]:
-    """What the daemon's run thread reported about SCHED_FIFO / affinity for `run_id`."""
-    prefix = f"run {run_id}: "
-    return [e["msg"][len(prefix):] for e in daemon.log_events()
-            if str(e.get("msg", "")).startswith(prefix)]
+    return Measured(rate_hz, ticks, wall, dict(result.summary["timing"]), result.columns,
+                    run_id_t0(daemon, run_id), result.state, probe, load)
 
 
 def store(client: RigClient, ticks: int, rate_hz: float) -> None:
-    """Store the run the fetch thread fetches (before any measured run)."""
+    """Store the run the fetching client fetches (before any measured run)."""
     client.start_run("stored", np.full((ticks, 3), IDLE_TENSION), rate_hz=rate_hz)
     client.wait("stored", timeout_s=ticks / rate_hz * 3 + 30)
     client.fetch("stored")
+
+
+def realtime_lines(daemon: LocalDaemon) -> list[str]:
+    """What the loop process reported about SCHED_FIFO / affinity (the serving event)."""
+    for e in daemon.log_events():
+        if e.get("event") == "serving":
+            return list(e.get("realtime", []))
+    return []
 
 
 def bench_rig(rig: str, config: Path, workdir: Path) -> list[dict[str, Any]]:
@@ -196,41 +192,51 @@ def bench_rig(rig: str, config: Path, workdir: Path) -> list[dict[str, Any]]:
             RigClient(daemon.endpoint, keys.client_keys(), timeout_s=30.0) as client:
         max_rate = float(client.hello()["max_rate_hz"])
         stored_rate = min(STORED_RATE_HZ, max_rate)
-        stored_ticks = min(STORED_ROWS, round(10.0 * stored_rate))
-        store(client, stored_ticks, stored_rate)
-        baseline = measure(daemon, client, "no-fetch-78hz", RATE_HZ, SIDE_S, None)
-        main = measure(daemon, client, "fetch-1hz-78hz", RATE_HZ, MAIN_S, FETCH_INTERVAL_S)
-        saturating = measure(daemon, client, "fetch-saturating-78hz", RATE_HZ, SIDE_S, 0.0)
-        sweep = [measure(daemon, client, f"sweep-{r:g}hz", r, SWEEP_S, FETCH_INTERVAL_S)
+        store(client, STORED_ROWS, stored_rate)
+        quiet = measure(daemon, client, "no-load-78hz", RATE_HZ, MAIN_S, loaded=False)
+        loaded = measure(daemon, client, "loaded-78hz", RATE_HZ, MAIN_S, loaded=True)
+        sweep = [measure(daemon, client, f"sweep-{r:g}hz", r, SWEEP_S, loaded=True)
                  for r in SWEEP_RATES_HZ if r <= max_rate]
-        realtime = realtime_lines(daemon, "fetch-1hz-78hz")
+        realtime = realtime_lines(daemon)
 
     common = {"rig": rig, "clock": "real", "power_sampler": POWER_SAMPLER[rig],
               "activations": f"constant {IDLE_TENSION} (idle tension)",
-              "stored_rows": stored_ticks}
+              "stored_rows": STORED_ROWS, "realtime": realtime}
+    ratio = loaded.p99_ms / quiet.p99_ms if quiet.p99_ms > 0 else float("inf")
+    overruns, overruns_unseen = loaded.unseen(FLAG_OVERRUN)
+    late, late_unseen = loaded.unseen(FLAG_LATE)
+    name = f"{rig}_78hz_{MAIN_S:g}s"
     rows = [
-        row(BENCH, f"{rig}_78hz_{SIDE_S:g}s_no_fetch", baseline.periods_s,
-            **baseline.extras(), **common),
-        row(BENCH, f"{rig}_78hz_{MAIN_S:g}s_fetch_1hz", main.periods_s,
-            **main.extras(), **common, realtime=realtime,
-            floor_met=main.sustained,
-            floor=f"78 Hz for {MAIN_S:g} s, fetch thread at 1 Hz: lateness p99 < "
-                  f"{P99_FLOOR_MS:g} ms and no overrun (p99 "
-                  f"{main.timing['lateness_p99_ms']:.3f} ms, {main.timing['overruns']} overruns)"),
-        row(BENCH, f"{rig}_78hz_{SIDE_S:g}s_fetch_saturating", saturating.periods_s,
-            **saturating.extras(), **common, note="stress reference, no floor"),
+        row(BENCH, f"{name}_no_load", quiet.periods_s, **quiet.extras(), **common),
+        row(BENCH, f"{name}_loaded", loaded.periods_s, **loaded.extras(), **common,
+            p99_over_no_load=round(ratio, 3),
+            floor_met=loaded.p99_ms <= P99_FLOOR_MS and ratio <= RATIO_FLOOR,
+            floor=f"78 Hz for {MAIN_S:g} s while a client fetches the {STORED_ROWS}-row run "
+                  f"back to back, one subscribes to telemetry and one polls status at 20 Hz: "
+                  f"lateness p99 ≤ {P99_FLOOR_MS:g} ms and ≤ {RATIO_FLOOR:g}× the no-load p99 "
+                  f"(p99 {loaded.p99_ms:.4f} ms, no load {quiet.p99_ms:.4f} ms, "
+                  f"{ratio:.2f}×)"),
+        row(BENCH, f"{name}_loaded_stalls", loaded.periods_s,
+            overruns=overruns, overruns_not_seen_by_probe=overruns_unseen,
+            late_ticks=late, late_ticks_not_seen_by_probe=late_unseen,
+            probe_stalls=len(loaded.probe.stalls_ns), probe_stall_ms=PROBE_STALL_MS,
+            no_load_overruns=quiet.timing["overruns"],
+            no_load_overruns_not_seen_by_probe=quiet.unseen(FLAG_OVERRUN)[1],
+            floor_met=overruns_unseen == 0,
+            floor=f"loaded 78 Hz run: no overrun the stall probe did not also see "
+                  f"({overruns} overruns, {overruns_unseen} not seen by the probe)", rig=rig),
     ]
-    rows += [row(BENCH, f"{rig}_sweep_{m.rate_hz:g}hz_{SWEEP_S:g}s_fetch_1hz", m.periods_s,
+    rows += [row(BENCH, f"{rig}_sweep_{m.rate_hz:g}hz_{SWEEP_S:g}s_loaded", m.periods_s,
                  **m.extras(), sustained=m.sustained, rig=rig) for m in sweep]
 
-    tested = [main, *sweep]
+    tested = [loaded, *sweep]
     passing = [m for m in tested if m.sustained]
     best = max(passing, key=lambda m: m.rate_hz) if passing else None
-    shown = best or main
+    shown = best or loaded
     rows.append(row(
         BENCH, f"{rig}_max_rate_no_overrun", shown.periods_s,
         max_rate_no_overrun_hz=best.rate_hz if best else None,
-        criterion=f"no overrun and lateness p99 < {P99_FLOOR_MS:g} ms, fetch thread at 1 Hz, "
+        criterion=f"no overrun and lateness p99 < {SUSTAINED_P99_MS:g} ms under the load, "
                   f"over {SWEEP_S:g} s ({MAIN_S:g} s at 78 Hz)",
         rates_tested_hz=[m.rate_hz for m in tested],
         rates_sustained_hz=[m.rate_hz for m in passing],

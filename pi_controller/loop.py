@@ -107,6 +107,7 @@ def run_loop(
                     break
             t0 += round(plan.settle_ticks * period_ns)
         requested, applied = plan.requested.tolist(), plan.applied.tolist()
+        clamped = plan.clamped.tolist()
         for k in range(n):
             deadline = t0 + round(slot * period_ns)
             if stop.is_set() or clock.sleep_until(deadline, stop):
@@ -128,7 +129,7 @@ def run_loop(
             end = clock.now_ns()
             lateness = start - deadline
             flags = sample.flags
-            if plan.clamped[k]:
+            if clamped[k]:
                 flags |= FLAG_CLAMPED
             if lateness > late_ns:
                 flags |= FLAG_LATE

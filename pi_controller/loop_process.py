@@ -70,6 +70,10 @@ from protocol.columns import ROW_DTYPE
 log = logging.getLogger("g2p.loop_process")
 
 PROGRESS_S = 0.005  #: shortest wall time between two ("rows", n) reports, s
+#: shortest wall time between two looks at the pipe outside a wait, s (a look is a system
+#: call, ~5 µs here: on the virtual clock, where ticks never wait, it is a third of the
+#: loop's own cost per tick; on the real clock every tick waits, and the wait looks)
+POLL_S = 0.001
 START_TIMEOUT_S = 60.0  #: how long the server waits for a new loop process to be ready, s
 REPLY_TIMEOUT_S = 10.0  #: how long the server waits for the answer to a command, s
 QUIT_TIMEOUT_S = 10.0  #: how long `close` waits for the loop process to exit, s
@@ -123,13 +127,18 @@ class CommandStop:
         self.conn = conn
         self.signalled = signalled
         self.kind: str | None = None
+        self._looked_at = 0.0
 
     def is_set(self) -> bool:
         if self.kind is None:
             if self.signalled.is_set():
                 self.kind = "signal"
-            elif self.conn.poll():
-                self._take()
+            else:
+                now = time.monotonic()
+                if now - self._looked_at >= POLL_S:
+                    self._looked_at = now
+                    if self.conn.poll():
+                        self._take()
         return self.kind is not None
 
     def wait(self, timeout: float | None = None) -> bool:
