@@ -227,7 +227,9 @@ class Daemon:
             self._publish_progress(active)
             if active.loop_run.ended.is_set():
                 self._finish(active)
-        elif not self.loop.alive:
+        if self.active is not None:
+            return
+        if not self.loop.alive:  # right after the run it ended, before any request is served
             self._replace_loop()
         elif (self.outputs == "idle"
               and time.monotonic() - self.idle_since > self.config.run.idle_timeout_s):
