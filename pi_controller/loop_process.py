@@ -192,9 +192,7 @@ def _open(spec: LoopSpec, conn: Connection, shm_name: str) -> tuple[Rig, SharedM
         conn.send(("failed", error_to_wire(exc)))
         return None
     lines = apply_realtime(spec.realtime and spec.clock == "real", spec.cpu)
-    for line in lines:
-        log.info("loop process: %s", line)
-    conn.send(("ready", caps, lines))
+    conn.send(("ready", caps, lines))  # the server logs the lines
     return rig, shm
 
 
@@ -282,7 +280,8 @@ def child_main(conn: Connection, spec: LoopSpec, shm_name: str) -> None:
         finally:
             del rows
             shm.close()
-            event(log, "loop process exits; outputs off", event="loop_exit", why=why)
+            if why != "quit":  # told to quit, the server logs the daemon's stop
+                event(log, "loop process exits; outputs off", event="loop_exit", why=why)
 
 
 # -- the server's side -------------------------------------------------------------------

@@ -101,16 +101,17 @@ class Daemon:
                     )
         self.loop_spec = LoopSpec(config.rig_name, config.rig, config.seed, config.clock,
                                   config.safety, config.realtime, config.cpu, config.run.max_ticks)
-        self.loop = LoopProcess.start(self.loop_spec)  # the rig is built there, outputs off
-        self.loop_restarted_at = 0.0
+        # sockets, then the rig, then the journal: a bad endpoint, key or rig leaves
+        # nothing on disk and no loop process behind
+        self.sockets = ServerSockets(bind, telemetry, config.keys)
         try:
-            self.caps = self.loop.caps
-            self.rig_config_hash = config_hash(self.caps.config)
-            # sockets before the journal: a bad endpoint or key leaves nothing on disk
-            self.sockets = ServerSockets(bind, telemetry, config.keys)
+            self.loop = LoopProcess.start(self.loop_spec)  # the rig is built there, outputs off
         except BaseException:
-            self.loop.close()
+            self.sockets.close()
             raise
+        self.loop_restarted_at = 0.0
+        self.caps = self.loop.caps
+        self.rig_config_hash = config_hash(self.caps.config)
         try:
             self.journal = Journal(config.journal, retention_days=config.retention_days,
                                    retention_mb=config.retention_mb)
