@@ -10,10 +10,16 @@ Both get the same 23,400-tick babble (host_learner.babble.babble_sequence, seed 
 the sim rig's default `treadmill` scene; each side first runs a 1 s warm-up that is not
 timed; then REPEATS timed runs, interleaved (physics, stack, physics, stack, ...).
 `wait` polls status every 50 ms (the client's default), so the stack time includes up
-to 50 ms of polling granularity.
+to 50 ms of polling granularity. The daemon's loop runs in its own process
+(pi_controller/loop_process.py) with the rig, and hands the rows over through shared
+memory, a report every 5 ms: the physics side runs in this process, the stack's in the
+daemon's loop process.
 
-Floor (this machine): the whole stack at least 50× real time and at least 0.6 of the
-physics-only speed.
+`over_physics` is the median over the repeats of physics time / stack time of the same
+repeat (neighbours in time, so a change of the machine's load hits both sides of a pair).
+
+Floor (the issue's): the whole stack at least 0.85 of the physics-only speed, and at
+least 50× real time.
 
 Run directly (`python -m bench.bench_stack`) or through `python -m bench`.
 """
@@ -38,10 +44,10 @@ from sim_bridge.sim_rig import SimRig
 BENCH = "stack"
 RATE_HZ = 78.0
 BABBLE_S = 300.0
-REPEATS = 3
+REPEATS = 5
 WARMUP_TICKS = 78
 MIN_REAL_TIME = 50.0
-MIN_OVER_PHYSICS = 0.6
+MIN_OVER_PHYSICS = 0.85
 
 
 def time_stack_run(client: RigClient, run_id: str, activations: np.ndarray) -> dict[str, float]:
@@ -84,7 +90,7 @@ def run() -> list[dict[str, Any]]:
     totals = [s["total"] for s in stack]
     physics_speed = BABBLE_S / statistics.median(physics)
     stack_speed = BABBLE_S / statistics.median(totals)
-    ratio = stack_speed / physics_speed
+    ratio = statistics.median(p / t for p, t in zip(physics, totals, strict=True))
     ticks = len(activations)
     return [
         row(BENCH, "physics_only_300s", physics, sim_s_per_wall_s=round(physics_speed, 1),
@@ -94,6 +100,7 @@ def run() -> list[dict[str, Any]]:
             start_run_median_s=statistics.median(s["start"] for s in stack),
             run_median_s=statistics.median(s["run"] for s in stack),
             fetch_median_s=statistics.median(s["fetch"] for s in stack),
+            over_physics_per_repeat=[round(p / t, 3) for p, t in zip(physics, totals, strict=True)],
             floor_met=stack_speed >= MIN_REAL_TIME and ratio >= MIN_OVER_PHYSICS,
             floor=f"whole stack ≥ {MIN_REAL_TIME:g}× real time and ≥ {MIN_OVER_PHYSICS:g} of "
                   f"physics-only speed ({stack_speed:.0f}×, {ratio:.2f} of physics)",

@@ -55,7 +55,7 @@ class DaemonConfig:
     seed: int = 0  #: seed of the rig's noise
     telemetry_decimation: int = 4  #: publish every Nth tick (78 Hz / 4 ≈ 20 Hz)
     realtime: bool = True  #: try SCHED_FIFO and gc-off during runs
-    cpu: int | None = None  #: pin the loop thread to this CPU
+    cpu: int | None = None  #: pin the loop process to this CPU
     retention_days: float | None = None  #: delete fetched runs older than this
     retention_mb: float | None = None  #: delete oldest fetched runs beyond this total size
     run: RunLimits = field(default_factory=RunLimits)
