@@ -196,3 +196,38 @@ def test_a_failing_idle_faults_the_run_and_sets_outputs_off() -> None:
     assert "PWM chip gone" in (result.message or "")
     assert offs == [True] and items[-1] == DONE
     np.testing.assert_array_equal(rig.duties, [0.0, 0.0, 0.0])
+
+
+def test_every_column_of_a_row_holds_what_the_tick_did() -> None:
+    class Recording(FakeRig):
+        """A fake rig that keeps every sample it read and every duty it wrote."""
+
+        def __init__(self) -> None:
+            super().__init__(FakeRig.from_config({})._params)
+            self.samples: list = []
+            self.duties_written: list = []
+
+        def read(self):  # type: ignore[no-untyped-def]
+            self.samples.append(super().read())
+            return self.samples[-1]
+
+        def drive(self, activations: np.ndarray) -> np.ndarray:
+            self.duties_written.append(super().drive(activations))
+            return self.duties_written[-1]
+
+    rig = Recording()
+    acts = np.random.default_rng(1).uniform(0.0, 1.0, size=(20, 3))
+    _, rows, _ = execute(rig, VirtualClock(), plan_for(acts))
+    applied, clamped = clamp(acts, 0.15, 1.0)
+    for k, (row, sample, duty) in enumerate(zip(rows, rig.samples, rig.duties_written, strict=True)):
+        assert row["tick"] == k
+        assert row["t_start_s"] == row["t_end_s"] == pytest.approx(round(k * PERIOD_NS) / 1e9)
+        for m in range(3):
+            assert row[f"req_m{m}"] == acts[k, m] and row[f"act_m{m}"] == applied[k, m]
+            assert row[f"duty_m{m}"] == duty[m]
+            assert row[f"power_m{m}_w"] == sample.power_w[m]
+            assert row[f"energy_m{m}_j"] == sample.energy_j[m]
+        assert (row["hip_deg"], row["knee_deg"], row["treadmill_mm"]) == (
+            sample.hip_deg, sample.knee_deg, sample.treadmill_mm)
+        assert row["lateness_ms"] == 0.0
+        assert row["flags"] == sample.flags | (FLAG_CLAMPED if clamped[k] else 0)
