@@ -191,7 +191,8 @@ def _open(spec: LoopSpec, conn: Connection, shm_name: str) -> tuple[Rig, SharedM
         rig.close()
         conn.send(("failed", error_to_wire(exc)))
         return None
-    lines = apply_realtime(spec.realtime and spec.clock == "real", spec.cpu)
+    lines = (apply_realtime(spec.realtime, spec.cpu) if spec.clock == "real"
+             else ["real-time settings not used on the virtual clock"])
     conn.send(("ready", caps, lines))  # the server logs the lines
     return rig, shm
 
@@ -318,7 +319,14 @@ class LoopRun:
 
 
 class LoopProcess:
-    """The server's handle on the loop process: rig commands, runs, the shared rows."""
+    """The server's handle on the loop process: rig commands, runs, the shared rows.
+
+    The server's threads call the methods (commands from its main thread, `stop` from
+    the journal writer too, one send at a time under a lock); the pipe's reader thread
+    takes the reports, clears `run` when it ends and sets `death` when the pipe closes.
+    A command unanswered within REPLY_TIMEOUT_S kills the loop process: one that does
+    not answer between runs cannot be trusted with the outputs either.
+    """
 
     def __init__(self, spec: LoopSpec, proc: multiprocessing.process.BaseProcess,
                  conn: Connection, shm: SharedMemory, caps: RigCapabilities,
@@ -390,8 +398,9 @@ class LoopProcess:
         try:
             reply = self._replies.get(timeout=REPLY_TIMEOUT_S)
         except queue.Empty:
+            self.proc.kill()  # the reader thread sees it die; the server replaces it
             raise RigError(f"the loop process did not answer {message[0]!r} within "
-                           f"{REPLY_TIMEOUT_S:g} s") from None
+                           f"{REPLY_TIMEOUT_S:g} s; killed") from None
         if reply[0] == "died":
             raise RigError(f"the loop process is gone ({self.death})")
         if reply[0] == "error":
@@ -443,8 +452,8 @@ class LoopProcess:
             log.error("the loop process did not exit; killing it")
             self.proc.kill()
             self.proc.join()
+        self._reader.join(QUIT_TIMEOUT_S)  # it sees the pipe close and stops
         self._conn.close()
-        self._reader.join(QUIT_TIMEOUT_S)
 
     # -- the reader thread -------------------------------------------------------------
 
@@ -461,8 +470,10 @@ class LoopProcess:
             elif kind == "ended" and run is not None:
                 self.run = None
                 run.end(message[1])
-            else:
+            elif kind in ("ok", "error"):
                 self._replies.put(message)
+            else:
+                log.error("loop process: unexpected report %r", kind)
         self.proc.join(1.0)
         self.death = describe_exit(self.proc.exitcode)
         self._replies.put(("died",))
