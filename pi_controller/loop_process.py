@@ -1,6 +1,7 @@
 """The fixed-rate loop in a process of its own (docs/design.md §3 and §5).
 
-The server starts one loop process at start-up (`LoopProcess.start`). The loop process
+The daemon starts one loop process at start-up (`LoopProcess`, its `Executor`, see
+`pi_controller.executor`). The loop process
 owns the rig — on a Pi the GPIO, SPI and I²C handles belong to the process that drives
 them — and runs every tick with `pi_controller.loop.run_loop` and its safety guard, at
 real-time priority where the system allows it. The server keeps the sockets, the
@@ -30,7 +31,7 @@ Between the two:
 
 Failure modes. The loop process dies: the server's reader thread sees the pipe close
 at once, ends the run `faulted` (`loop_died`, rows kept up to the last report) and the
-server starts a replacement, whose first act is to set the outputs off. The server dies:
+run lifecycle starts a replacement (`replace`), whose first act is to set the outputs off. The server dies:
 the loop sees the pipe close at its next tick (or while it waits between runs), sets the
 outputs off and exits. SIGTERM or SIGINT to the loop process (systemd stopping the
 service signals every process of the unit): it ends the run at its next tick, sets the
@@ -60,10 +61,12 @@ import numpy as np
 from pi_controller import errors
 from pi_controller.clock import Clock, RealClock, VirtualClock
 from pi_controller.errors import RigError, RunRefused
+from pi_controller.executor import Execution, Executor
 from pi_controller.logs import event, setup_logging
-from pi_controller.loop import DONE, GcPaused, LoopResult, RunPlan, apply_realtime, run_loop
+from pi_controller.loop import DONE, GcPaused, LoopResult, apply_realtime, run_loop
 from pi_controller.rig import Rig, RigCapabilities
 from pi_controller.rigs import create_rig
+from pi_controller.run_plan import RunPlan
 from pi_controller.safety import SafetyGuard, SafetyLimits
 from protocol.columns import ROW_DTYPE
 
@@ -288,68 +291,61 @@ def child_main(conn: Connection, spec: LoopSpec, shm_name: str) -> None:
 # -- the server's side -------------------------------------------------------------------
 
 
-class LoopRun:
+class LoopRun(Execution):
     """One run in the loop process, seen from the server.
 
-    Written by the pipe's reader thread only: `rows_done` (rows written to the shared
-    block, from the reports), `result` and `ended` (set once, last). `row_queue` gets
-    n − 1 for every report and DONE at the end, as the in-thread loop put them (the
-    journal writer drains it).
+    `rows` is the run's part of the shared block. Written by the pipe's reader thread
+    only: `n_reported` (rows written, from the reports), `result` and `ended` (set once,
+    last). `row_queue` gets n − 1 for every report and DONE at the end, as the loop in a
+    thread puts them (the journal writer drains it).
     """
 
-    def __init__(self, run_id: str, row_queue: queue.SimpleQueue[int]) -> None:
-        self.run_id = run_id
-        self.row_queue = row_queue
-        self.rows_done = 0
-        self.result: LoopResult | None = None
+    def __init__(self, process: LoopProcess, plan: RunPlan) -> None:
+        self.process = process
+        self.run_id = plan.run_id
+        self.rows = process.rows[:plan.n_ticks]
+        self.row_queue = queue.SimpleQueue()
         self.ended = threading.Event()
+        self.result = None
+        self.n_reported = 0
+
+    def request_stop(self, outputs_off: bool = False) -> None:
+        self.process.stop(self, "estop" if outputs_off else "abort")
 
     def report(self, n: int) -> None:
-        self.rows_done = n
+        self.n_reported = n
         self.row_queue.put(n - 1)
 
     def end(self, result: LoopResult) -> None:
         if self.ended.is_set():
             return
-        if result.rows > self.rows_done:
-            self.report(result.rows)
+        if result.n_rows > self.n_reported:
+            self.report(result.n_rows)
         self.result = result
         self.row_queue.put(DONE)
         self.ended.set()
 
 
-class LoopProcess:
-    """The server's handle on the loop process: rig commands, runs, the shared rows.
+class LoopProcess(Executor):
+    """The `Executor` of the daemon: the loop and the rig in a process of its own.
 
     The server's threads call the methods (commands from its main thread, `stop` from
     the journal writer too, one send at a time under a lock); the pipe's reader thread
     takes the reports, clears `run` when it ends and sets `death` when the pipe closes.
     A command unanswered within REPLY_TIMEOUT_S kills the loop process: one that does
     not answer between runs cannot be trusted with the outputs either.
+
+    Building one starts the loop process and waits until its rig is built (outputs
+    off); it raises the rig's own error (ConfigError, DeviceError, …) if it cannot be.
     """
 
-    def __init__(self, spec: LoopSpec, proc: multiprocessing.process.BaseProcess,
-                 conn: Connection, shm: SharedMemory, caps: RigCapabilities,
-                 realtime: list[str]) -> None:
+    def __init__(self, spec: LoopSpec) -> None:
         self.spec = spec
-        self.proc = proc
-        self.caps = caps
-        self.realtime = realtime  #: what the loop process reported about SCHED_FIFO / affinity
-        self._conn = conn
-        self._shm = shm  # unlinked already; the mapping lives as long as this handle
-        self.rows = np.ndarray((spec.max_ticks,), dtype=ROW_DTYPE, buffer=shm.buf)
         self._send_lock = threading.Lock()
-        self._replies: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
-        self.run: LoopRun | None = None
-        self.death: str | None = None  #: why the loop process is gone, once it is
-        self._reader = threading.Thread(target=self._read, name="loop-pipe", daemon=True)
-        self._reader.start()
+        self._spawn()
 
-    @classmethod
-    def start(cls, spec: LoopSpec, timeout_s: float = START_TIMEOUT_S) -> LoopProcess:
-        """Spawn the loop process and wait until its rig is built (outputs off).
-
-        Raises the rig's own error (ConfigError, DeviceError, …) if it cannot be built."""
+    def _spawn(self) -> None:
+        spec = self.spec
         ctx = multiprocessing.get_context("spawn")
         shm = SharedMemory(create=True, size=max(1, spec.max_ticks) * ROW_DTYPE.itemsize)
         try:
@@ -359,9 +355,9 @@ class LoopProcess:
             proc.start()
             child_conn.close()
             try:
-                if not conn.poll(timeout_s):
+                if not conn.poll(START_TIMEOUT_S):
                     proc.kill()
-                    raise RigError(f"the loop process did not start within {timeout_s:g} s")
+                    raise RigError(f"the loop process did not start within {START_TIMEOUT_S:g} s")
                 message = conn.recv()
             except EOFError:
                 proc.join(5)
@@ -373,11 +369,24 @@ class LoopProcess:
             proc.join(5)
             conn.close()
             raise error_from_wire(message[1])
-        return cls(spec, proc, conn, shm, message[1], message[2])
+        self.proc = proc
+        self.caps: RigCapabilities = message[1]
+        self.realtime: list[str] = message[2]  #: what it reported about SCHED_FIFO / affinity
+        self._conn = conn
+        self._shm = shm  # unlinked already; the mapping lives as long as this handle
+        self.rows = np.ndarray((spec.max_ticks,), dtype=ROW_DTYPE, buffer=shm.buf)
+        self._replies: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
+        self.run: LoopRun | None = None
+        self.death = None
+        self._reader = threading.Thread(target=self._read, name="loop-pipe", daemon=True)
+        self._reader.start()
 
-    @property
-    def alive(self) -> bool:
-        return self.death is None
+    def replace(self) -> None:
+        dead = self.death
+        self._join()
+        self._spawn()
+        event(log, "loop process replaced; outputs off", event="loop_replaced", was=dead,
+              loop_pid=self.proc.pid)
 
     # -- commands ----------------------------------------------------------------------
 
@@ -398,7 +407,7 @@ class LoopProcess:
         try:
             reply = self._replies.get(timeout=REPLY_TIMEOUT_S)
         except queue.Empty:
-            self.proc.kill()  # the reader thread sees it die; the server replaces it
+            self.proc.kill()  # the reader thread sees it die; the lifecycle replaces it
             raise RigError(f"the loop process did not answer {message[0]!r} within "
                            f"{REPLY_TIMEOUT_S:g} s; killed") from None
         if reply[0] == "died":
@@ -406,23 +415,20 @@ class LoopProcess:
         if reply[0] == "error":
             raise error_from_wire(reply[1])
 
-    def begin_run(self, run_id: str, applied: np.ndarray, options: Mapping[str, Any],
-                  rate_hz: float) -> None:
-        """`Rig.begin_run` in the loop process (RunRefused naming the field)."""
-        self._call("begin", run_id, applied, dict(options), rate_hz)
+    def prepare(self, plan: RunPlan) -> None:
+        self._call("begin", plan.run_id, plan.applied, dict(plan.options), plan.rate_hz)
 
-    def end_run(self) -> None:
+    def cancel(self) -> None:
         self._call("end_run")
 
-    def off(self) -> None:
+    def outputs_off(self) -> None:
         self._call("off")
 
-    def start_run(self, plan: RunPlan, row_queue: queue.SimpleQueue[int]) -> LoopRun:
-        """Start `plan` (after `begin_run`); its rows fill `self.rows` from row 0."""
-        if len(plan.applied) > self.spec.max_ticks:
-            raise RigError(f"run of {len(plan.applied)} ticks is longer than the loop's "
+    def start(self, plan: RunPlan) -> LoopRun:
+        if plan.n_ticks > self.spec.max_ticks:
+            raise RigError(f"run of {plan.n_ticks} ticks is longer than the loop's "
                            f"{self.spec.max_ticks}")
-        run = LoopRun(plan.run_id, row_queue)
+        run = LoopRun(self, plan)
         self.run = run
         try:
             self._send(("run", plan))
@@ -431,10 +437,10 @@ class LoopProcess:
             raise
         return run
 
-    def stop(self, kind: str) -> None:
-        """Ask the run in progress to stop at its next tick: "abort" leaves the outputs at
-        idle tension, "estop" sets them off. A stop after the run ended is moot."""
-        if self.run is not None and self.death is None:
+    def stop(self, run: LoopRun, kind: str) -> None:
+        """Ask `run` to stop at its next tick: "abort" leaves the outputs at idle tension,
+        "estop" sets them off. Moot once it has ended."""
+        if self.run is run and self.death is None:
             try:
                 self._send(("stop", kind))
             except RigError:
@@ -447,6 +453,9 @@ class LoopProcess:
                 self._send(("quit",))
             except RigError:
                 pass
+        self._join()
+
+    def _join(self) -> None:
         self.proc.join(QUIT_TIMEOUT_S)
         if self.proc.is_alive():
             log.error("the loop process did not exit; killing it")
@@ -481,7 +490,7 @@ class LoopProcess:
         if run is not None:
             event(log, "the loop process died during a run", event="loop_died",
                   run_id=run.run_id, exit=self.death)
-            run.end(LoopResult("faulted", run.rows_done, "loop_died",
+            run.end(LoopResult("faulted", run.n_reported, "loop_died",
                                f"the loop process died during the run ({self.death}); "
                                "rows up to its last report are kept"))
 

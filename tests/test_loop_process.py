@@ -18,9 +18,10 @@ import pytest
 
 from pi_controller.clock import VirtualClock
 from pi_controller.errors import RunRefused, UnknownRigError
-from pi_controller.loop import DONE, RunPlan, run_loop
+from pi_controller.loop import DONE, run_loop
 from pi_controller.loop_process import LoopProcess, LoopSpec
 from pi_controller.rigs import create_rig
+from pi_controller.run_plan import RunPlan
 from pi_controller.safety import SafetyGuard, SafetyLimits, clamp
 from protocol.columns import COLUMN_NAMES, empty_rows
 from protocol.transport import Client
@@ -37,7 +38,7 @@ def spec(rig: str = "fake", clock: str = "virtual", **rig_config: object) -> Loo
 
 @pytest.fixture
 def loop() -> Iterator[LoopProcess]:
-    proc = LoopProcess.start(spec())
+    proc = LoopProcess(spec())
     yield proc
     proc.close()
 
@@ -57,12 +58,11 @@ def drain(q: queue.SimpleQueue[int]) -> list[int]:
 
 def test_the_loop_process_logs_the_rows_the_loop_in_a_thread_logs(loop: LoopProcess) -> None:
     plan = plan_for("same", 500)
-    loop.begin_run(plan.run_id, plan.applied, {}, RATE)
-    q: queue.SimpleQueue[int] = queue.SimpleQueue()
-    run = loop.start_run(plan, q)
+    loop.prepare(plan)
+    run = loop.start(plan)
     assert run.ended.wait(30)
-    assert run.result is not None and run.result.state == "complete" and run.result.rows == 500
-    items = drain(q)
+    assert run.result is not None and run.result.state == "complete" and run.result.n_rows == 500
+    items = drain(run.row_queue)
     assert items[-1] == DONE and max(items[:-1]) == 499  # the journal writer sees every row
 
     rig = create_rig("fake")
@@ -75,26 +75,27 @@ def test_the_loop_process_logs_the_rows_the_loop_in_a_thread_logs(loop: LoopProc
 
 
 def test_a_refusal_crosses_the_pipe_with_its_field(loop: LoopProcess) -> None:
+    plan = plan_for("bad", 5)
+    plan.options = {"fault": {"kind": "nonsense"}}
     with pytest.raises(RunRefused, match="fault") as info:
-        loop.begin_run("bad", np.full((5, 3), 0.5), {"fault": {"kind": "nonsense"}}, RATE)
+        loop.prepare(plan)
     assert info.value.field == "fault"
-    loop.off()  # the process serves on
+    loop.outputs_off()  # the process serves on
 
 
 def test_a_rig_that_cannot_be_built_is_its_own_error() -> None:
     with pytest.raises(UnknownRigError, match="rig.name: unknown rig 'nope'"):
-        LoopProcess.start(spec("nope"))
+        LoopProcess(spec("nope"))
 
 
 def test_a_killed_loop_process_ends_its_run_faulted_at_once() -> None:
-    loop = LoopProcess.start(spec(clock="real"))
+    loop = LoopProcess(spec(clock="real"))
     try:
         plan = plan_for("killed", 1500)
-        loop.begin_run(plan.run_id, plan.applied, {}, RATE)
-        q: queue.SimpleQueue[int] = queue.SimpleQueue()
-        run = loop.start_run(plan, q)
+        loop.prepare(plan)
+        run = loop.start(plan)
         deadline = time.monotonic() + 10
-        while run.rows_done < 20:
+        while run.n_reported < 20:
             assert time.monotonic() < deadline
             time.sleep(0.01)
         assert loop.proc.pid is not None
@@ -105,10 +106,16 @@ def test_a_killed_loop_process_ends_its_run_faulted_at_once() -> None:
         result = run.result
         assert result is not None and result.state == "faulted" and result.fault_code == "loop_died"
         assert "killed by SIGKILL" in (result.message or "")
-        assert result.rows >= 20 and drain(q)[-1] == DONE
-        assert not loop.alive
+        assert result.n_rows >= 20 and drain(run.row_queue)[-1] == DONE
+        assert loop.death == "killed by SIGKILL"
         with pytest.raises(Exception, match="gone"):
-            loop.off()
+            loop.outputs_off()
+        loop.replace()
+        assert loop.death is None
+        loop.prepare(plan_for("again", 10))
+        again = loop.start(plan_for("again", 10))
+        assert again.ended.wait(10) and again.result is not None
+        assert again.result.state == "complete"
     finally:
         loop.close()
 
