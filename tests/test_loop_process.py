@@ -18,6 +18,7 @@ import pytest
 
 from pi_controller.clock import VirtualClock
 from pi_controller.errors import RunRefused, UnknownRigError
+from pi_controller.executor import ThreadExecutor
 from pi_controller.loop import DONE, run_loop
 from pi_controller.loop_process import LoopProcess, LoopSpec
 from pi_controller.rigs import create_rig
@@ -25,6 +26,7 @@ from pi_controller.run_plan import RunPlan
 from pi_controller.safety import SafetyGuard, SafetyLimits, clamp
 from protocol.columns import COLUMN_NAMES, empty_rows
 from protocol.transport import Client
+from tests.daemon_inproc import GatedClock
 from tests.daemon_proc import DaemonProcess, KeySet, running_daemon
 from tests.test_daemon import fetch_all, wait_done, wait_rows
 
@@ -241,3 +243,37 @@ def test_an_estop_reaches_the_outputs_within_a_tick_while_a_fetch_saturates_the_
         final = wait_done(client, "moving", timeout_s=5)
         assert final["state"] == "aborted" and final["summary"]["message"] == "e-stop: hand on the leg"
         assert client.request("status").body["outputs"] == "off"
+
+
+def test_a_stop_with_outputs_off_leaves_them_off_not_idle(tmp_path: Path) -> None:
+    out = tmp_path / "outputs.json"
+    loop = LoopProcess(spec(clock="real", outputs_file=str(out)))
+    try:
+        plan = plan_for("estopped", 780)
+        loop.prepare(plan)
+        run = loop.start(plan)
+        deadline = time.monotonic() + 10
+        while run.n_reported < 10:
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        assert outputs(out) != [0.0, 0.0, 0.0]
+        run.request_stop(outputs_off=True)
+        assert run.ended.wait(5) and run.result is not None
+        assert run.result.state == "aborted" and run.result.n_rows < 780
+        assert outputs(out) == [0.0, 0.0, 0.0]
+    finally:
+        loop.close()
+
+
+def test_the_thread_executor_honours_outputs_off_too() -> None:
+    rig = create_rig("fake")
+    clock = GatedClock(gated=True)
+    executor = ThreadExecutor(rig, clock, SafetyLimits(), realtime=False, gc_off=False)
+    plan = plan_for("estopped", 100)
+    executor.prepare(plan)
+    execution = executor.start(plan)
+    clock.allow(10)
+    execution.request_stop(outputs_off=True)
+    assert execution.ended.wait(5) and execution.result is not None
+    assert execution.result.state == "aborted"
+    np.testing.assert_array_equal(rig.duties, [0.0, 0.0, 0.0])
