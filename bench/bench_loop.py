@@ -5,8 +5,11 @@ its loop runs in a process of its own, pi_controller/loop_process.py) first stor
 23,400-row run (300 s of a 78 Hz run, stored at 1000 Hz): the previous run a host
 fetches. Then, side by side in this one bench run:
 
-  {rig}_78hz_60s_no_load   60 s at 78 Hz; nothing but this process waiting for the run
-                           (status every 50 ms) and the stall probe;
+  {rig}_78hz_60s_no_load   60 s at 78 Hz, as two runs of 30 s, one before and one after
+                           the loaded run (so a drift of the machine's own load over the
+                           three minutes weighs on both sides alike), their ticks pooled;
+                           nothing but this process waiting for the run (status every
+                           50 ms) and the stall probe;
   {rig}_78hz_60s_loaded    the same 60 s with three client processes beside it: one
                            fetching the stored run back to back (each fetch three
                            requests of ≤ 10,000 rows), one subscribed to telemetry, one
@@ -28,7 +31,7 @@ A row's median/min/max are of the tick periods (differences of `t_start_s`); lat
 percentiles, late ticks and overruns come from the run summary (`summary["timing"]`).
 Lateness is a tick's start minus its deadline: the loop sleeps, then spins the last 1 ms.
 
-G2P_BENCH_LOOP_S=10 shortens the two 78 Hz runs (the floors are stated for 60 s; the
+G2P_BENCH_LOOP_S=10 shortens the 78 Hz runs (the floors are stated for 60 s; the
 case names carry the duration). Activations are held at the idle tension 0.15 (the
 loop's timing does not depend on them; on hardware the leg stays still). The fake rig
 has no power-sampling thread; on a Pi, G2P_BENCH_HARDWARE=1 with
@@ -92,11 +95,36 @@ class Measured:
 
     @property
     def periods_s(self) -> list[float]:
-        return np.diff(self.columns["t_start_s"]).tolist()
+        """Differences of successive tick starts (a pooled run's restart is left out)."""
+        periods = np.diff(self.columns["t_start_s"])
+        return periods[periods > 0].tolist()
 
     @property
     def p99_ms(self) -> float:
         return float(self.timing["lateness_p99_ms"])
+
+    def extend(self, other: Measured) -> Measured:
+        """This run and `other` as one: ticks pooled, lateness statistics recomputed (the
+        period statistics are of each run's own periods)."""
+        columns = {k: np.concatenate([self.columns[k], other.columns[k]]) for k in self.columns}
+        late, flags = columns["lateness_ms"], columns["flags"]
+        timing = {
+            "lateness_p50_ms": float(np.percentile(late, 50)),
+            "lateness_p99_ms": float(np.percentile(late, 99)),
+            "lateness_max_ms": float(late.max()),
+            "late_ticks": int(np.count_nonzero(flags & FLAG_LATE)),
+            "overruns": int(np.count_nonzero(flags & FLAG_OVERRUN)),
+            "period_std_ms": float(np.std(self.periods_s + other.periods_s) * 1e3),
+            "achieved_rate_hz": (self.timing["achieved_rate_hz"] + other.timing["achieved_rate_hz"]) / 2,
+        }
+        probe = Probe(np.concatenate([self.probe.stalls_ns, other.probe.stalls_ns]),
+                      np.concatenate([self.probe.stalls_ms, other.probe.stalls_ms]),
+                      self.probe.wakes + other.probe.wakes,
+                      max(self.probe.late_p99_ms, other.probe.late_p99_ms),
+                      max(self.probe.late_max_ms, other.probe.late_max_ms), self.probe.realtime)
+        return Measured(self.rate_hz, self.ticks + other.ticks, self.wall_s + other.wall_s,
+                        timing, columns, self.t0_ns, self.state if self.state == other.state
+                        else f"{self.state}+{other.state}", probe, self.load + other.load)
 
     @property
     def sustained(self) -> bool:
@@ -104,7 +132,8 @@ class Measured:
                 and self.p99_ms < SUSTAINED_P99_MS)
 
     def unseen(self, flag: int) -> tuple[int, int]:
-        """(ticks with `flag`, those of them the stall probe did not see)."""
+        """(ticks with `flag`, those of them the stall probe did not see); of one run, not
+        of a pooled one (its ticks count from its own t0)."""
         cols = self.columns
         ticks = np.flatnonzero(cols["flags"] & flag)
         period_ns = 1e9 / self.rate_hz
@@ -193,12 +222,14 @@ def bench_rig(rig: str, config: Path, workdir: Path) -> list[dict[str, Any]]:
         max_rate = float(client.hello()["max_rate_hz"])
         stored_rate = min(STORED_RATE_HZ, max_rate)
         store(client, STORED_ROWS, stored_rate)
-        quiet = measure(daemon, client, "no-load-78hz", RATE_HZ, MAIN_S, loaded=False)
+        before = measure(daemon, client, "no-load-78hz-a", RATE_HZ, MAIN_S / 2, loaded=False)
         loaded = measure(daemon, client, "loaded-78hz", RATE_HZ, MAIN_S, loaded=True)
+        after = measure(daemon, client, "no-load-78hz-b", RATE_HZ, MAIN_S / 2, loaded=False)
         sweep = [measure(daemon, client, f"sweep-{r:g}hz", r, SWEEP_S, loaded=True)
                  for r in SWEEP_RATES_HZ if r <= max_rate]
         realtime = realtime_lines(daemon)
 
+    quiet = before.extend(after)
     common = {"rig": rig, "clock": "real", "power_sampler": POWER_SAMPLER[rig],
               "activations": f"constant {IDLE_TENSION} (idle tension)",
               "stored_rows": STORED_ROWS, "realtime": realtime}
@@ -207,7 +238,9 @@ def bench_rig(rig: str, config: Path, workdir: Path) -> list[dict[str, Any]]:
     late, late_unseen = loaded.unseen(FLAG_LATE)
     name = f"{rig}_78hz_{MAIN_S:g}s"
     rows = [
-        row(BENCH, f"{name}_no_load", quiet.periods_s, **quiet.extras(), **common),
+        row(BENCH, f"{name}_no_load", quiet.periods_s, **quiet.extras(), **common,
+            runs=f"{MAIN_S / 2:g} s before and {MAIN_S / 2:g} s after the loaded run, pooled",
+            lateness_p99_ms_before_after=[before.p99_ms, after.p99_ms]),
         row(BENCH, f"{name}_loaded", loaded.periods_s, **loaded.extras(), **common,
             p99_over_no_load=round(ratio, 3),
             floor_met=loaded.p99_ms <= P99_FLOOR_MS and ratio <= RATIO_FLOOR,
@@ -221,7 +254,7 @@ def bench_rig(rig: str, config: Path, workdir: Path) -> list[dict[str, Any]]:
             late_ticks=late, late_ticks_not_seen_by_probe=late_unseen,
             probe_stalls=len(loaded.probe.stalls_ns), probe_stall_ms=PROBE_STALL_MS,
             no_load_overruns=quiet.timing["overruns"],
-            no_load_overruns_not_seen_by_probe=quiet.unseen(FLAG_OVERRUN)[1],
+            no_load_overruns_not_seen_by_probe=sum(m.unseen(FLAG_OVERRUN)[1] for m in (before, after)),
             floor_met=overruns_unseen == 0,
             floor=f"loaded 78 Hz run: no overrun the stall probe did not also see "
                   f"({overruns} overruns, {overruns_unseen} not seen by the probe)", rig=rig),
