@@ -1,10 +1,10 @@
 """The fixed-rate loop in a process of its own (docs/design.md §3 and §5).
 
 The daemon starts one loop process at start-up (`LoopProcess`, its `Executor`, see
-`pi_controller.executor`). The loop process
-owns the rig — on a Pi the GPIO, SPI and I²C handles belong to the process that drives
-them — and runs every tick with `pi_controller.loop.run_loop` and its safety guard, at
-real-time priority where the system allows it. The server keeps the sockets, the
+`pi_controller.executor`). The loop process owns the rig — on a Pi the GPIO, SPI and
+I²C handles belong to the process that drives them — and runs every tick with
+`pi_controller.loop.run_loop` and its safety guard, at real-time priority where the
+system allows it. The server keeps the sockets, the
 journal and the telemetry; what the server does (a fetch of a big run decoding,
 copying and encoding under its interpreter lock) no longer delays a tick.
 
@@ -20,7 +20,7 @@ Between the two:
                       ("run", plan)                                  reports ("rows", n) …
                                                                      then ("ended", result)
                       ("stop", "abort" | "estop")                    during a run
-                      ("end_run",) ("idle", tension) ("off",)        reply ("ok", None)
+                      ("end_run",) ("off",)                          reply ("ok", None)
                       ("quit",)                                      outputs off, exit
       loop → server   ("ready", capabilities, realtime_lines) | ("failed", error) at start
                       ("error", error) instead of ("ok", None) when a command raised
@@ -31,9 +31,9 @@ Between the two:
 
 Failure modes. The loop process dies: the server's reader thread sees the pipe close
 at once, ends the run `faulted` (`loop_died`, rows kept up to the last report) and the
-run lifecycle starts a replacement (`replace`), whose first act is to set the outputs off. The server dies:
-the loop sees the pipe close at its next tick (or while it waits between runs), sets the
-outputs off and exits. SIGTERM or SIGINT to the loop process (systemd stopping the
+run lifecycle starts a replacement (`replace`), whose first act is to set the outputs
+off. The server dies: the loop sees the pipe close at its next tick (or while it waits
+between runs), sets the outputs off and exits. SIGTERM or SIGINT to the loop process (systemd stopping the
 service signals every process of the unit): it ends the run at its next tick, sets the
 outputs off and exits.
 
@@ -230,11 +230,9 @@ def _command(rig: Rig, message: tuple[Any, ...]) -> None:
         rig.begin_run(message[1], message[2], message[3], message[4])
     elif kind == "end_run":
         rig.end_run()
-    elif kind == "idle":
-        rig.idle(message[1])
     elif kind == "off":
         rig.off()
-    elif kind != "stop":  # a stop that arrived after its run ended is moot
+    else:
         raise RigError(f"unknown loop command {kind!r}")
 
 
@@ -265,6 +263,8 @@ def child_main(conn: Connection, spec: LoopSpec, shm_name: str) -> None:
                 break
             if message[0] == "quit":
                 break
+            if message[0] == "stop":
+                continue  # it came after its run had ended: moot, and nobody waits for a reply
             if message[0] == "run":
                 ended_by = _run(rig, clock, spec, conn, rows, message[1], signalled)
                 if ended_by in ("server_gone", "signal"):

@@ -277,3 +277,15 @@ def test_the_thread_executor_honours_outputs_off_too() -> None:
     assert execution.ended.wait(5) and execution.result is not None
     assert execution.result.state == "aborted"
     np.testing.assert_array_equal(rig.duties, [0.0, 0.0, 0.0])
+
+
+def test_a_stop_that_comes_after_its_run_ended_gets_no_reply(loop: LoopProcess) -> None:
+    plan = plan_for("short", 5)
+    loop.prepare(plan)
+    assert loop.start(plan).ended.wait(10)
+    loop._send(("stop", "abort"))  # as when a stop crosses the run's end on the pipe
+    refused = plan_for("refused", 5)
+    refused.options = {"fault": {"kind": "nonsense"}}
+    with pytest.raises(RunRefused):  # the answer to this command, not an "ok" for the stop
+        loop.prepare(refused)
+    loop.outputs_off()
