@@ -20,7 +20,7 @@ from pi_controller.clock import VirtualClock
 from pi_controller.errors import RunRefused, UnknownRigError
 from pi_controller.executor import ThreadExecutor
 from pi_controller.loop import DONE, run_loop
-from pi_controller.loop_process import LoopProcess, LoopSpec
+from pi_controller.loop_process import LoopProcess, LoopRun, LoopSpec
 from pi_controller.rigs import create_rig
 from pi_controller.run_plan import RunPlan
 from pi_controller.safety import SafetyGuard, SafetyLimits, clamp
@@ -49,6 +49,17 @@ def plan_for(run_id: str, n: int) -> RunPlan:
     requested = np.random.default_rng(3).uniform(0.0, 1.0, size=(n, 3))
     applied, clamped = clamp(requested, 0.15, 1.0)
     return RunPlan(run_id, requested, applied, clamped, RATE, 0.15)
+
+
+def start_and_wait_rows(loop: LoopProcess, plan: RunPlan, n_rows: int) -> LoopRun:
+    """Start `plan` and wait until the loop process has reported `n_rows` of it."""
+    loop.prepare(plan)
+    run = loop.start(plan)
+    deadline = time.monotonic() + 10
+    while run.n_reported < n_rows:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    return run
 
 
 def drain(q: queue.SimpleQueue[int]) -> list[int]:
@@ -93,13 +104,7 @@ def test_a_rig_that_cannot_be_built_is_its_own_error() -> None:
 def test_a_killed_loop_process_ends_its_run_faulted_at_once() -> None:
     loop = LoopProcess(spec(clock="real"))
     try:
-        plan = plan_for("killed", 1500)
-        loop.prepare(plan)
-        run = loop.start(plan)
-        deadline = time.monotonic() + 10
-        while run.n_reported < 20:
-            assert time.monotonic() < deadline
-            time.sleep(0.01)
+        run = start_and_wait_rows(loop, plan_for("killed", 1500), 20)
         assert loop.proc.pid is not None
         os.kill(loop.proc.pid, signal.SIGKILL)
         killed = time.monotonic()
@@ -249,13 +254,7 @@ def test_a_stop_with_outputs_off_leaves_them_off_not_idle(tmp_path: Path) -> Non
     out = tmp_path / "outputs.json"
     loop = LoopProcess(spec(clock="real", outputs_file=str(out)))
     try:
-        plan = plan_for("estopped", 780)
-        loop.prepare(plan)
-        run = loop.start(plan)
-        deadline = time.monotonic() + 10
-        while run.n_reported < 10:
-            assert time.monotonic() < deadline
-            time.sleep(0.01)
+        run = start_and_wait_rows(loop, plan_for("estopped", 780), 10)
         assert outputs(out) != [0.0, 0.0, 0.0]
         run.request_stop(outputs_off=True)
         assert run.ended.wait(5) and run.result is not None
