@@ -5,9 +5,11 @@ the plant: prepare a run (the rig may refuse a feature value), start it, stop it
 set the outputs off between runs, close. A started run is an `Execution`: the rows the
 loop fills, the queue announcing each finished row, and an event set when it has ended.
 
-`ThreadExecutor` runs the loop in a thread of the daemon's process. An executor that
-runs the loop in its own process implements the same two classes (rows in shared memory,
-announcements and stop requests over a pipe); the server and the lifecycle do not change.
+`ThreadExecutor` runs the loop in a thread of this process: the in-process daemon tests
+drive it with a clock they hold (tests/daemon_inproc.py). The daemon runs the loop in a
+process of its own (`pi_controller.loop_process.LoopProcess`: rows in shared memory,
+announcements and stop requests over a pipe), which can die apart from the server:
+`death` says why, `replace` starts a new one.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import threading
 import numpy as np
 
 from pi_controller.clock import Clock
+from pi_controller.errors import RigError
 from pi_controller.loop import GcPaused, LoopResult, apply_realtime, run_loop
 from pi_controller.rig import Rig
 from pi_controller.run_plan import RunPlan
@@ -43,8 +46,10 @@ class Execution(abc.ABC):
     result: LoopResult | None  #: how the loop ended; None if the executor itself died
 
     @abc.abstractmethod
-    def request_stop(self) -> None:
-        """Stop between ticks (abort, e-stop, journal failure, shutdown). Idempotent."""
+    def request_stop(self, outputs_off: bool = False) -> None:
+        """Stop between ticks (abort, e-stop, journal failure, shutdown). With
+        `outputs_off` (an e-stop) the executing side sets the outputs off as it stops,
+        instead of leaving them at idle tension. Idempotent."""
 
     def wait(self) -> None:
         """Block until the run has ended."""
@@ -53,6 +58,15 @@ class Execution(abc.ABC):
 
 class Executor(abc.ABC):
     """What the run lifecycle needs from the plant side. Called from the main thread."""
+
+    #: why the executing side is gone (None while it serves); its run, if any, has ended
+    #: `faulted` and every call but `replace` and `close` raises RigError
+    death: str | None = None
+
+    def replace(self) -> None:
+        """Start a new executing side in place of a dead one, outputs off; RigError if it
+        cannot be started."""
+        raise RigError(f"{type(self).__name__} cannot be replaced ({self.death})")
 
     @abc.abstractmethod
     def prepare(self, plan: RunPlan) -> None:
@@ -85,8 +99,10 @@ class ThreadExecution(Execution):
         self.ended = threading.Event()
         self.result = None
         self.stop = threading.Event()  #: read by the loop between ticks
+        self.outputs_off = False  #: set before `stop` by an e-stop
 
-    def request_stop(self) -> None:
+    def request_stop(self, outputs_off: bool = False) -> None:
+        self.outputs_off = self.outputs_off or outputs_off
         self.stop.set()
 
 
@@ -136,6 +152,11 @@ class ThreadExecutor(Executor):
                         self.rig.end_run()
                     except Exception:
                         log.exception("run %s: end_run failed", plan.run_id)
+                    if execution.outputs_off:
+                        try:
+                            self.rig.off()
+                        except Exception:
+                            log.exception("run %s: setting the outputs off failed", plan.run_id)
         finally:
             execution.ended.set()
 

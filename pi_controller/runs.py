@@ -27,7 +27,7 @@ import numpy as np
 
 import protocol
 from pi_controller.config import DaemonConfig
-from pi_controller.errors import RunRefused
+from pi_controller.errors import RigError, RunRefused
 from pi_controller.executor import Execution, Executor
 from pi_controller.journal import Journal, JournalError, MemoryCopy, RowWriter, RunRecord, summarise
 from pi_controller.logs import event
@@ -38,6 +38,9 @@ from pi_controller.run_telemetry import RunStream, TelemetryPublisher
 from protocol.errors import ErrorCode, ProtocolError
 
 log = logging.getLogger("g2p.daemon")
+
+#: Shortest time between two attempts to replace a dead executing side (loop process), s.
+REPLACE_INTERVAL_S = 5.0
 
 
 class Outputs(StrEnum):
@@ -80,6 +83,7 @@ class RunLifecycle:
         self.estop_reason: str | None = None  #: why the e-stop is latched; None: not latched
         self.outputs = Outputs.OFF
         self.idle_since = time.monotonic()  #: when the outputs went idle, monotonic s
+        self.replaced_at = -REPLACE_INTERVAL_S  #: last attempt to replace the executor, monotonic s
 
     # -- records ----------------------------------------------------------------------------
 
@@ -148,6 +152,7 @@ class RunLifecycle:
                                 f"e-stop latched ({self.estop_reason}); send clear_estop first")
         self.refuse_if_busy()
         self._check_journal()
+        self._check_executor()
         try:
             self.executor.prepare(plan)
         except RunRefused as exc:
@@ -186,6 +191,39 @@ class RunLifecycle:
             "software_version": protocol.__version__,
         }
 
+    def _check_executor(self) -> None:
+        """Refuse a new run while the loop process is dead and cannot be replaced."""
+        if self.executor.death is not None:
+            self._replace_executor()
+        if self.executor.death is not None:
+            raise ProtocolError(ErrorCode.INTERNAL,
+                                f"the loop process is not running ({self.executor.death}); "
+                                f"the daemon tries to restart it every {REPLACE_INTERVAL_S:g} s")
+
+    def _replace_executor(self) -> None:
+        """Start a new loop process in place of a dead one (at most every
+        REPLACE_INTERVAL_S); its first act is to set the outputs off."""
+        if time.monotonic() - self.replaced_at < REPLACE_INTERVAL_S:
+            return
+        self.replaced_at = time.monotonic()
+        dead = self.executor.death
+        try:
+            self.executor.replace()
+        except RigError as exc:
+            log.error("the loop process (%s) could not be replaced: %s", dead, exc)
+            return
+        self.outputs = Outputs.OFF
+
+    def _outputs_off(self) -> None:
+        """Outputs off between runs; a dead loop process is replaced instead (its
+        replacement sets them off as it starts)."""
+        try:
+            self.executor.outputs_off()
+        except RigError as exc:
+            log.error("outputs off: %s", exc)
+            self._replace_executor()
+        self.outputs = Outputs.OFF
+
     def _check_journal(self) -> None:
         """Refuse a new run while the journal cannot be written (never move the motors
         without a record); a successful probe also writes out runs held in memory."""
@@ -215,11 +253,10 @@ class RunLifecycle:
         outputs off at once."""
         self.estop_reason = reason
         active = self.active
-        if active is not None:
-            self._stop(active, f"e-stop: {reason}")
+        if active is not None:  # the executing side sets the outputs off at its next tick
+            self._stop(active, f"e-stop: {reason}", outputs_off=True)
             return active.record.run_id
-        self.executor.outputs_off()
-        self.outputs = Outputs.OFF
+        self._outputs_off()
         return None
 
     def clear_estop(self) -> str | None:
@@ -228,9 +265,9 @@ class RunLifecycle:
         return was
 
     @staticmethod
-    def _stop(active: ActiveRun, reason: str) -> None:
+    def _stop(active: ActiveRun, reason: str, outputs_off: bool = False) -> None:
         active.stop_reason = reason
-        active.execution.request_stop()
+        active.execution.request_stop(outputs_off)
 
     # -- main-thread housekeeping -----------------------------------------------------------
 
@@ -241,10 +278,13 @@ class RunLifecycle:
             self.telemetry.progress(active.stream, active.execution.rows, active.writer.written)
             if active.execution.ended.is_set():
                 self._finish(active)
+        if self.active is not None:
+            return
+        if self.executor.death is not None:  # right after the run it ended, before a request
+            self._replace_executor()
         elif (self.outputs is Outputs.IDLE
               and time.monotonic() - self.idle_since > self.config.run.idle_timeout_s):
-            self.executor.outputs_off()
-            self.outputs = Outputs.OFF
+            self._outputs_off()
             event(log, "outputs off after idle timeout", event="outputs", state="off")
 
     def _finish(self, active: ActiveRun) -> None:
@@ -255,7 +295,7 @@ class RunLifecycle:
         journal_error = active.writer.error
         if self.estop_reason is not None or journal_error is not None:
             # after an e-stop, or with no record being kept, the outputs go off
-            self.executor.outputs_off()
+            self._outputs_off()
         state = result.state
         fault = None
         if result.fault_code:
@@ -268,7 +308,7 @@ class RunLifecycle:
             message = f"journal write failed: {journal_error}"
             state, fault = "faulted", {"code": "journal_error", "message": message}
             n_rows = result.n_rows  # every row the loop logged is kept, in memory
-            memory = MemoryCopy(active.plan.requested, rows[:n_rows])
+            memory = MemoryCopy(active.plan.requested, rows[:n_rows].copy())  # rows are reused
         summary = summarise(rows[:n_rows], state, {
             "fault": fault,
             "message": message,
@@ -282,12 +322,12 @@ class RunLifecycle:
         self.telemetry.final(active.stream, rows, n_rows, active.record.state)
         self.active = None
         off = (self.estop_reason is not None or journal_error is not None
-               or result.fault_code == "idle_failed")
+               or result.fault_code in ("idle_failed", "loop_died"))
         self.outputs = Outputs.OFF if off else Outputs.IDLE
         self.idle_since = time.monotonic()
         event(log, "run ended", event="run_end", run_id=active.record.run_id, state=state,
               rows=n_rows, belt_travel_mm=summary["belt_travel_mm"], fault=fault,
-              outputs=str(self.outputs), timing=result.timing,
+              outputs=str(self.outputs), timing=result.timing, t0_monotonic_ns=result.started_ns,
               in_memory=active.record.memory is not None)
         try:
             self.journal.apply_retention()

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pi_controller.clock import VirtualClock
+from pi_controller.clock import StopFlag, VirtualClock
 from pi_controller.config import DaemonConfig
 from pi_controller.executor import ThreadExecutor
 from pi_controller.journal import Journal
@@ -49,10 +49,11 @@ class GatedClock(VirtualClock):
         """Let every tick start from now on."""
         self._open.set()
 
-    def sleep_until(self, deadline_ns: int) -> None:
+    def sleep_until(self, deadline_ns: int, stop: StopFlag | None = None) -> bool:
         while not self._open.is_set() and not self._permits.acquire(timeout=0.005):
-            pass
-        super().sleep_until(deadline_ns)
+            if stop is not None and stop.is_set():  # a stop ends the wait, as on a real clock
+                return True
+        return super().sleep_until(deadline_ns, stop)
 
 
 class InProcessDaemon:
@@ -115,6 +116,6 @@ class InProcessDaemon:
         raise AssertionError(f"run {run_id} did not reach {n_rows} rows")
 
     def close(self) -> None:
-        """As at SIGTERM: stop a run in progress, finish it, close the rig."""
-        self.clock.open()
+        """As at SIGTERM: stop a run in progress (that ends its wait for a permit), finish
+        it, close the rig."""
         self.runs.shutdown()

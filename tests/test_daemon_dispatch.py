@@ -201,12 +201,12 @@ def test_abort_stops_its_run_between_ticks(gated: InProcessDaemon) -> None:
     gated.clock.allow(20)
     gated.wait_rows("new", 20)
     assert gated.request("abort", {"run_id": "new"})["state"] == "running"  # until the loop stops
-    gated.clock.open()  # tick 20 was already waiting for its deadline; tick 21 sees the stop
+    gated.clock.open()  # tick 20 was waiting for its deadline: the stop ends that wait
     final = gated.wait_done("new")
-    assert final["state"] == "aborted" and final["rows"] == 21
+    assert final["state"] == "aborted" and final["rows"] == 20
     assert final["summary"]["message"] == "aborted on request"
     columns, _ = fetch_all(gated, "new", 1000)
-    np.testing.assert_array_equal(columns["tick"], np.arange(21))
+    np.testing.assert_array_equal(columns["tick"], np.arange(20))
     assert gated.request("status")["outputs"] == "idle"
 
 
@@ -361,6 +361,6 @@ def test_shutdown_mid_run_aborts_and_keeps_the_rows(tmp_path: Path) -> None:
         assert state["state"] == "aborted" and "shutting down" in state["summary"]["message"]
         columns, _ = fetch_all(restarted, "t1", 1000)
         np.testing.assert_array_equal(columns["tick"], np.arange(state["rows"]))
-        assert state["rows"] == 41
+        assert state["rows"] == 40  # tick 40 was waiting for its permit when the stop came
     finally:
         restarted.close()
