@@ -56,10 +56,11 @@ def open_treadmill_session(request: SessionRequest,
     if source is not None:
         check_resumable(source, hello, force=request.force)
         babble_events(source)
-        # the imported map 0 was trained on the source's pairing: keep it for all data
-        source_lag = TreadmillConfig.from_dict(source.meta["config"]).lag_ticks
-        check_lag(request.lag_ticks, source, source_lag)
-        config = replace(config, lag_ticks=source_lag)
+        # the imported map 0 was trained on the source's pairing: keep it for all data; the
+        # babble is the source's, of its length
+        source_config = TreadmillConfig.from_dict(source.meta["config"])
+        check_lag(request.lag_ticks, source, source_config.lag_ticks)
+        config = replace(config, lag_ticks=source_config.lag_ticks, babble_s=source_config.babble_s)
     session = Session.create(root, config=config.to_dict(), seed=request.seed, hello=hello)
     if source is not None:
         import_babble(source, session)
