@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     serve = sub.add_parser("serve", help="run the daemon (the default command)")
     serve.add_argument("--config", type=Path, help="TOML config file naming the rig (docs/daemon.md)")
-    serve.add_argument("--rig", help="rig name: hardware, sim or fake (default: the config's [rig] name)")
+    serve.add_argument("--rig", help="rig name: hardware, sim, fake or replay (default: the config's [rig] name)")
     serve.add_argument("--clock", choices=("real", "virtual"),
                        help="real time, or virtual lockstep time for a simulated rig (default real)")
     serve.add_argument("--bind",
@@ -47,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--telemetry-bind", dest="telemetry_bind",
                        help="telemetry endpoint (default: --bind's port + 1, a free port for 0)")
     serve.add_argument("--journal", type=Path, help="journal directory (default ./journal)")
+    serve.add_argument("--replay-journal", dest="replay_journal", type=Path,
+                       help="--rig replay: the recorded journal to serve (default: --journal's, "
+                            "the daemon's own runs then going to its replays/ folder)")
     serve.add_argument("--keys", type=Path,
                        help="daemon key directory from `g2p-pi keys init` (enables CURVE; default none)")
     serve.add_argument("--insecure", action="store_true", default=None,
@@ -81,12 +84,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
+    from pi_controller.rigs.replay import replay_daemon_config
     from pi_controller.server import Daemon
 
     overrides = {k: getattr(args, k) for k in
                  ("rig", "clock", "bind", "telemetry_bind", "journal", "keys", "insecure",
                   "ready_file", "seed")}
-    config = load_config(args.config, overrides)
+    config = replay_daemon_config(load_config(args.config, overrides), args.replay_journal)
     daemon = Daemon(config)
     daemon.serve()
     return 0

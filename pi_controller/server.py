@@ -291,7 +291,8 @@ class Daemon:
             try:
                 self.rig.begin_run(run_id, applied, options, rate_hz)
             except RunRefused as exc:
-                code = ErrorCode.BAD_RATE if exc.field == "rate_hz" else ErrorCode.BAD_OPTION
+                code = {"rate_hz": ErrorCode.BAD_RATE, "activations": ErrorCode.BAD_ACTIVATIONS
+                        }.get(exc.field or "", ErrorCode.BAD_OPTION)
                 raise ProtocolError(code, str(exc)) from None
         meta = {
             "run_id": run_id,

@@ -16,6 +16,7 @@ from pi_controller.rig import Rig
 RIGS: dict[str, str] = {
     "fake": "pi_controller.rigs.fake:FakeRig.from_config",
     "hardware": "pi_controller.rigs.hardware:HardwareRig.from_config",
+    "replay": "pi_controller.rigs.replay:ReplayRig.from_config",
     "sim": "sim_bridge.sim_rig:SimRig.from_config",
 }
 
