@@ -17,6 +17,7 @@ from host_learner.commands import (
     air,
     calibrate,
     demo,
+    export,
     jog,
     keys,
     lag_scan,
@@ -45,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     # the order of `g2p --help`: the rig, experiments, analysis, bring-up
     for command in (keys, status, stop, monitor, demo, treadmill, sweep, air, track, perturb,
-                    survey, report, train_map, lag_scan, calibrate, jog):
+                    survey, report, export, train_map, lag_scan, calibrate, jog):
         command.register(subparsers)
     return parser
 

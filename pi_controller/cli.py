@@ -39,7 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     serve = sub.add_parser("serve", help="run the daemon (the default command)")
     serve.add_argument("--config", type=Path, help="TOML config file naming the rig (docs/daemon.md)")
-    serve.add_argument("--rig", help="rig name: hardware, sim, fake or replay (default: the config's [rig] name)")
+    serve.add_argument("--rig",
+                       help="rig name: hardware, sim, fake or replay (default: the config's [rig] name)")
     serve.add_argument("--clock", choices=("real", "virtual"),
                        help="real time, or virtual lockstep time for a simulated rig (default real)")
     serve.add_argument("--bind",

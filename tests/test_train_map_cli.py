@@ -135,9 +135,10 @@ def test_bad_npz_input_is_one_clear_line_and_exit_1(tmp_path: Path, case: str, m
 def test_non_monotonic_log_timestamps_are_one_clear_line(tmp_path: Path) -> None:
     log = save_log(tmp_path / "run.csv", 100)
     lines = log.read_text().splitlines()
-    lines[11], lines[12] = lines[12], lines[11]  # swap two ticks
+    lines[11], lines[12] = lines[12], lines[11]  # swap two ticks: file lines 12 and 13
     log.write_text("\n".join(lines) + "\n")
-    assert_one_line_error(g2p("train-map", log), "timestamps are not strictly increasing: sample 11")
+    assert_one_line_error(g2p("train-map", log),
+                          r"run.csv: line 13: t_start_s 0\.1\d+ does not follow 0\.1\d+ \(time must increase")
 
 
 def test_missing_input_is_one_clear_line(tmp_path: Path) -> None:

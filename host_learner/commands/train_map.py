@@ -1,16 +1,20 @@
 """`g2p train-map INPUT`: train an inverse map on a run log or an .npz and report its errors.
 
-INPUT is either a CSV run log (header of `protocol.columns` names, one row per tick; its
-angles and applied activations are resampled to a uniform grid and differentiated), or
-an .npz holding `kinematics` (N×6: q1, q̇1, q̈1, q2, q̇2, q̈2) and `activations` (N×k, any
-units). MSEs are reported in the activations' units (squared).
+INPUT is a CSV run log, either ours (header of `protocol.columns` names, one row per
+tick) or the original rig's 8-column layout (Order, Start_Time, End_Time, PWM1-3 on
+0-1000, HIP(deg), KNEE(deg)), whose angles and applied activations are resampled to a
+uniform grid and differentiated; or an .npz holding `kinematics` (N×6: q1, q̇1, q̈1, q2,
+q̇2, q̈2) and `activations` (N×k, any units). Columns and units: docs/formats.md. MSEs
+are reported in the activations' units (squared).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import zipfile
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,10 +25,21 @@ from host_learner.map_config import DEFAULT_LAG_TICKS, MapConfig
 
 if TYPE_CHECKING:
     from host_learner.inverse_map import TrainingRecord
-from host_learner.logfile import read_log_csv
+from host_learner.formats.reading import read_training_csv
 from protocol.cli_args import non_negative_int, positive_float, positive_int, seed_int
 
 NPZ_ARRAYS = ("kinematics", "activations")
+
+
+@dataclass(frozen=True)
+class TrainingInput:
+    """What an input file gives the map: paired kinematics and activations, the file's
+    layout ("g2p", "paper" or "npz") and warnings about implausible values."""
+
+    kinematics: np.ndarray  #: N×6, deg, deg/s, deg/s²
+    activations: np.ndarray  #: N×k
+    layout: str
+    warnings: list[str] = field(default_factory=list)
 
 
 def register(subparsers: Any) -> None:
@@ -36,7 +51,9 @@ def register(subparsers: Any) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("input", type=Path, help="a CSV run log or an .npz (kinematics, activations)")
+    parser.add_argument("input", type=Path,
+                        help="a CSV run log (ours or the original 8-column layout) or an .npz "
+                             "(kinematics, activations)")
     parser.add_argument("--out", type=Path, help="save the trained map to this file")
     parser.add_argument(
         "--seed", type=seed_int, default=0, help="seed of the split and initial weights (default %(default)s)"
@@ -81,8 +98,11 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Train, optionally save, print the report; returns the exit status."""
     lag = _lag_ticks(args)
-    kin, act = load_training_data(args.input, rate_hz=args.rate, lowpass_hz=args.lowpass,
-                                  lag_ticks=DEFAULT_LAG_TICKS if lag is None else lag)
+    data = load_training_data(args.input, rate_hz=args.rate, lowpass_hz=args.lowpass,
+                              lag_ticks=DEFAULT_LAG_TICKS if lag is None else lag)
+    for warning in data.warnings:
+        print(f"g2p: warning: {warning}", file=sys.stderr)
+    kin, act = data.kinematics, data.activations
     from host_learner.inverse_map import InverseMap  # imports torch
 
     config = MapConfig(hidden=args.hidden, max_epochs=args.max_epochs, max_fail=args.max_fail,
@@ -93,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     inverse_map.joint_range = JointRange.from_angles(kin[:, 0], kin[:, 3])
     if args.out is not None:
         inverse_map.save(args.out)
-    summary = _summary(record, args, lag)
+    summary = {**_summary(record, args, lag), "layout": data.layout, "warnings": data.warnings}
     print(json.dumps(summary) if args.json else _text(summary))
     return 0
 
@@ -101,26 +121,27 @@ def run(args: argparse.Namespace) -> int:
 def load_training_data(
     path: Path, *, rate_hz: float | None = None, lowpass_hz: float | None = None,
     lag_ticks: int = DEFAULT_LAG_TICKS,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(kinematics N×6, activations N×k) from a CSV run log (paired with `lag_ticks`,
-    see `kinematics_and_activations_from_log`) or an .npz (used as paired)."""
+) -> TrainingInput:
+    """Kinematics and activations from a CSV run log, ours or the original layout (paired
+    with `lag_ticks`, see `kinematics_and_activations_from_log`), or an .npz (used as paired)."""
     if path.is_dir():
         raise DataError(f"{path} is a directory: give a .csv run log or an .npz file")
     if not path.is_file():
         raise DataError(f"{path}: no such file")
     suffix = path.suffix.lower()
     if suffix == ".npz":
-        return _load_npz(path)
+        return TrainingInput(*_load_npz(path), layout="npz")
     if suffix == ".csv":
         from host_learner.dataset import kinematics_and_activations_from_log  # scipy
 
-        columns = read_log_csv(path)
+        columns, warnings, layout = read_training_csv(path)
         try:
-            return kinematics_and_activations_from_log(columns, rate_hz, lowpass_hz=lowpass_hz,
-                                                       lag_ticks=lag_ticks)
+            kin, act = kinematics_and_activations_from_log(columns, rate_hz, lowpass_hz=lowpass_hz,
+                                                           lag_ticks=lag_ticks)
         except DataError as exc:
             found = ", ".join(columns) or "none"
             raise DataError(f"{path}: {exc} (columns found: {found})") from None
+        return TrainingInput(kin, act, layout, warnings)
     raise DataError(f"{path}: expected a .csv run log or an .npz, not {suffix or 'no suffix'}")
 
 
@@ -188,4 +209,5 @@ def _text(summary: dict[str, Any]) -> str:
     ]
     if summary["out"] is not None:
         lines.append(f"  saved           {summary['out']}")
+    lines.insert(1, f"  layout          {summary['layout']}")
     return "\n".join(lines)

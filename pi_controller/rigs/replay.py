@@ -132,8 +132,8 @@ def _load_run(folder: Path) -> RecordedRun:
     applied, _ = clamp(requested, float(band[0]), float(band[1]))
     state = "incomplete" if summary is None else str(summary.get("state"))
     fault = None if summary is None else summary.get("fault")
-    return RecordedRun(folder.name, str(meta.get("rig", "unknown")), created, rate_hz, dict(meta.get("options") or {}),
-                       applied, rows[: len(applied)], state, fault)
+    return RecordedRun(folder.name, str(meta.get("rig", "unknown")), created, rate_hz,
+                       dict(meta.get("options") or {}), applied, rows[: len(applied)], state, fault)
 
 
 def recorded_features(runs: list[RecordedRun], rigs: str) -> dict[str, FeatureSpec]:
