@@ -159,6 +159,6 @@ def load_config(path: Path | None, overrides: dict[str, Any]) -> DaemonConfig:
     if rig_name is None:  # never a silent fake rig: the command acts on the rig it is told
         where = f"{path} has no [rig] name" if path is not None else "no --config given"
         raise ConfigError(f"no rig named ({where}): give --config FILE whose [rig] names it, "
-                          "or --rig NAME (hardware, sim, fake)")
+                          "or --rig NAME (hardware, sim, fake, replay)")
     return DaemonConfig(**daemon, run=run, safety=safety, rig_name=rig_name, rig=rig,
                         config_path=path)

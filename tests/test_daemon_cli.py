@@ -48,7 +48,7 @@ def test_safe_off_with_a_bad_config_is_one_clear_line(tmp_path: Path) -> None:
                           str(config)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 1
     assert out.stderr.strip() == ("g2p-pi: error: rig.name: unknown rig 'warp' "
-                                  "(known: fake, hardware, sim)")
+                                  "(known: fake, hardware, replay, sim)")
 
 
 def test_status_and_monitor_commands(tmp_path: Path) -> None:

@@ -14,7 +14,7 @@ def test_the_daemon_imports_without_host_or_simulation_packages() -> None:
     code = (
         "import sys\n"
         "import pi_controller.cli, pi_controller.server, pi_controller.rigs.fake\n"
-        "import pi_controller.rigs.hardware, pi_controller.selftest\n"
+        "import pi_controller.rigs.hardware, pi_controller.rigs.replay, pi_controller.selftest\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in "
         "{'torch', 'mujoco', 'scipy', 'host_learner', 'sim_bridge'})\n"
         "print(','.join(bad))\n"
