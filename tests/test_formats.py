@@ -3,7 +3,9 @@ pyarrow, numpy), the original layout into `g2p train-map`, and every bad input."
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
 import re
 import subprocess
@@ -13,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from host_learner.cli import main
 from host_learner.commands.train_map import load_training_data
 from host_learner.inverse_map import InverseMap, MapConfig
 from host_learner.logfile import write_log_csv
@@ -24,8 +27,16 @@ RATE_HZ = 78.0
 
 
 def g2p(*args: str | Path, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "host_learner.cli", *map(str, args)], cwd=cwd,
-                          capture_output=True, text=True, timeout=120)
+    """`g2p ARGS` through its real entry point, in this process (the subprocess start and
+    torch import of each call would make this module slow); exit status and output as a
+    subprocess would give them."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.chdir(cwd), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:  # argparse's usage errors
+            code = int(exc.code or 0)
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
 
 
 def synthetic_log(n: int, seed: int = 0) -> dict[str, np.ndarray]:
@@ -229,8 +240,10 @@ def test_our_csv_with_missing_columns_names_them(tmp_path: Path) -> None:
     write_log_csv(tmp_path / "run.csv", columns)
     assert_one_line_error(g2p("train-map", tmp_path / "run.csv"),
                           r"run.csv: run log is missing column\(s\): hip_deg, act_m1")
-    assert_one_line_error(g2p("export", tmp_path / "run.csv", "--format", "csv", cwd=tmp_path),
+    assert_one_line_error(g2p("export", tmp_path / "run.csv", "--format", "mat", cwd=tmp_path),
                           r"run.csv: line 1: missing column\(s\) act_m1, hip_deg")
+    assert_one_line_error(g2p("export", tmp_path / "run.csv", "--format", "csv", cwd=tmp_path),
+                          r"--out: run.csv is the file being exported")
 
 
 def test_export_bad_targets_and_formats(session: Path, tmp_path: Path) -> None:
@@ -257,11 +270,10 @@ def test_export_bad_targets_and_formats(session: Path, tmp_path: Path) -> None:
     assert g2p("export", run, "--format", "csv", "--force", cwd=tmp_path).returncode == 0
 
 
-def test_parquet_without_pyarrow_says_how_to_install_the_extra(session: Path, tmp_path: Path) -> None:
-    code = ("import sys; sys.modules['pyarrow'] = None; from host_learner.cli import main; "
-            f"raise SystemExit(main(['export', {str(session)!r}, '--format', 'parquet']))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
-                         timeout=120)
+def test_parquet_without_pyarrow_says_how_to_install_the_extra(
+        session: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow → ModuleNotFoundError
+    out = g2p("export", session, "--format", "parquet", cwd=tmp_path)
     assert_one_line_error(out, r"--format parquet needs pyarrow, which is not installed: "
                                r"pip install 'g2p-rig\[parquet\]'")
     assert not list(tmp_path.iterdir())  # nothing written

@@ -44,7 +44,8 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Export, then say what was written; returns the exit status."""
-    from host_learner.formats.targets import run_log, session_runs, target_kind
+    from host_learner.formats.targets import run_log, session_run_logs, target_kind
+    from host_learner.progress import Reporter
 
     kind = target_kind(args.target)
     fmt = args.format
@@ -60,22 +61,25 @@ def run(args: argparse.Namespace) -> int:
     if kind == "map":
         from host_learner.formats.map_npz import write_map_npz
 
-        out = _free(args.out or Path(args.target.stem + SUFFIXES[fmt]), args.force)
+        out = _free(args.out or Path(args.target.stem + SUFFIXES[fmt]), args.force, args.target)
         write_map_npz(out, args.target)
         written.append({"path": str(out), "run_id": None, "rows": None})
     else:
-        runs = session_runs(args.target) if kind == "session" else [run_log(args.target)]
+        sources = session_run_logs(args.target) if kind == "session" else [args.target]
         writer = _writer(fmt)
         if kind == "session":
             folder = args.out or Path(f"{args.target.resolve().name}-{fmt}")
-            folder.mkdir(parents=True, exist_ok=True)
-            paths = [folder / (r.run_id + SUFFIXES[fmt]) for r in runs]
+            paths = [folder / (source.stem + SUFFIXES[fmt]) for source in sources]
         else:
-            paths = [args.out or Path(runs[0].run_id + SUFFIXES[fmt])]
-        paths = [_free(path, args.force) for path in paths]
-        for path, log in zip(paths, runs, strict=True):
+            paths = [args.out or Path(args.target.stem + SUFFIXES[fmt])]
+        paths = [_free(path, args.force, source) for path, source in zip(paths, sources, strict=True)]
+        reporter = Reporter()
+        for n, (path, source) in enumerate(zip(paths, sources, strict=True)):
+            log = run_log(source)
+            path.parent.mkdir(parents=True, exist_ok=True)
             writer(path, log)
             written.append({"path": str(path), "run_id": log.run_id, "rows": log.rows})
+            reporter.bar("export", n + 1, len(sources))
     report = {"target": str(args.target), "kind": kind, "format": fmt, "files": written}
     if args.json:
         print(json.dumps(report))
@@ -105,8 +109,11 @@ def _writer(fmt: str) -> Callable[[Path, Any], None]:
     return write_parquet
 
 
-def _free(path: Path, force: bool) -> Path:
-    """`path`, unless a file is there and `force` is not given (a DataError naming it)."""
+def _free(path: Path, force: bool, source: Path) -> Path:
+    """`path`, unless it is `source`, a folder, or a file that is there while `force` is not
+    given (a DataError naming it)."""
+    if path.exists() and path.resolve() == source.resolve():
+        raise DataError(f"--out: {path} is the file being exported; write elsewhere")
     if path.is_dir():
         raise DataError(f"--out: {path} is a folder; give the file to write")
     if path.exists() and not force:

@@ -45,17 +45,14 @@ def target_kind(path: Path) -> str:
     raise DataError(f"{path} {what}")
 
 
-def session_runs(path: Path) -> list[RunLog]:
-    """Every stored run of the session at `path`, in run_id order."""
+def session_run_logs(path: Path) -> list[Path]:
+    """The run-log files of every stored run of the session at `path`, in run_id order
+    (read each with `run_log`)."""
     session = Session.open(path)
-    run_ids = sorted(p.stem for p in session.runs_dir.glob("*.json"))
-    if not run_ids:
+    logs = sorted(session.runs_dir / f"{p.stem}.csv" for p in session.runs_dir.glob("*.json"))
+    if not logs:
         raise DataError(f"{path}: the session has no stored run yet")
-    runs = []
-    for run_id in run_ids:
-        columns, summary = session.load_run(run_id)
-        runs.append(RunLog(run_id, columns, summary))
-    return runs
+    return logs
 
 
 def run_log(path: Path) -> RunLog:
