@@ -48,6 +48,8 @@ def record(tmp: Path, runs: dict[str, tuple[np.ndarray, dict]]) -> Path:
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     runs = {name: (acts, {}) for name, acts in CONTRACT_RUNS.items()}
     runs["faulted"] = (babble(30, seed=5), OVERCURRENT)
+    twin = babble(20, seed=6)  # the fake rig's noise is seeded by run_id: two recordings differ
+    runs["twin-a"], runs["twin-b"] = (twin, {}), (twin, {})
     return record(tmp_path_factory.mktemp("recording"), runs)
 
 
@@ -96,6 +98,37 @@ def test_a_recorded_fault_is_raised_at_its_tick(rig: Rig, recording: Path) -> No
     with pytest.raises(RigFault) as info:
         rig.drive(acts[len(rows) - 1])
     assert info.value.code == "overcurrent"
+
+
+def replay_hips(rig: Rig, acts: np.ndarray) -> list[float]:
+    return [s.hip_deg for s in run_ticks(rig, acts, "again")]
+
+
+def test_recordings_of_one_sequence_are_served_in_recorded_order(rig: Rig, recording: Path) -> None:
+    a, b = (list(recorded_rows(recording, f"twin-{x}")["hip_deg"]) for x in "ab")
+    assert a != b
+    twin = babble(20, seed=6)
+    assert [replay_hips(rig, twin) for _ in range(3)] == [a, b, a]
+
+
+def test_a_recording_cut_short_is_served_last_and_ends_where_its_rows_end(
+        recording: Path, tmp_path: Path) -> None:
+    journal = copy_journal(recording, tmp_path / "crashed")
+    crashed = journal / "runs" / "twin-a"  # as a daemon that died mid-run leaves it
+    (crashed / "summary.json").unlink()
+    rows = (crashed / "rows.bin").read_bytes()
+    (crashed / "rows.bin").write_bytes(rows[: 4 * ROW_DTYPE.itemsize + 50])
+    rig = create_rig("replay", {"journal": str(journal)})
+    twin = babble(20, seed=6)
+    b = list(recorded_rows(recording, "twin-b")["hip_deg"])
+    assert replay_hips(rig, twin) == b
+    rig.begin_run("cut", twin, {}, RATE_HZ)
+    for k in range(4):
+        rig.read()
+        rig.drive(twin[k])
+    with pytest.raises(RigFault, match="the recording of run twin-a ends at tick 4") as info:
+        rig.read()
+    assert info.value.code == "recording_ended"
 
 
 def test_a_sequence_never_recorded_is_refused_naming_the_near_miss(rig: Rig) -> None:
