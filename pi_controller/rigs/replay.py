@@ -95,7 +95,8 @@ def load_recording(root: Path) -> list[RecordedRun]:
     hash to its `activations_sha256`."""
     runs_dir = root / "runs"
     if not runs_dir.is_dir():
-        raise ConfigError(f"rig.journal: {root} is not a journal (it has no runs/ folder)")
+        raise ConfigError(f"rig.journal: {root} is not a journal (it has no runs/ folder); name the "
+                          "recording to replay with --journal DIR or --replay-journal DIR")
     runs = []
     for folder in sorted(runs_dir.iterdir()):
         if not (folder / "meta.json").is_file():
