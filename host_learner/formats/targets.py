@@ -37,12 +37,10 @@ def target_kind(path: Path) -> str:
         return "run"
     if path.is_file() and path.suffix.lower() == MAP_SUFFIX:
         return "map"
-    what = "does not exist" if not path.exists() else "is neither"
-    if what == "is neither":
-        what += " a session (a folder with session.json), a run log (.csv) nor a map (.pt)"
-    else:
-        what += " (give a session folder, a run log .csv or a map .pt)"
-    raise DataError(f"{path} {what}")
+    if not path.exists():
+        raise DataError(f"{path} does not exist (give a session folder, a run log .csv or a map .pt)")
+    raise DataError(f"{path} is neither a session (a folder with session.json), a run log (.csv) "
+                    "nor a map (.pt)")
 
 
 def session_run_logs(path: Path) -> list[Path]:
