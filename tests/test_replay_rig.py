@@ -203,7 +203,7 @@ def test_the_daemon_serves_a_recording_over_curve_exactly(recording: Path, tmp_p
             for name in COLUMN_NAMES:  # virtual clocks on both sides: every column, bit for bit
                 np.testing.assert_array_equal(columns[name], rows[name], err_msg=f"{run_id}: {name}")
             recorded = json.loads((journal / "runs" / run_id / "summary.json").read_text())
-            for key in ("state", "rows", "reward_mm", "energy_j", "mean_power_w", "fault"):
+            for key in ("state", "rows", "belt_travel_mm", "energy_j", "mean_power_w", "fault"):
                 assert summary[key] == recorded[key], (run_id, key)
         with pytest.raises(RunFailed) as info:
             client.start_run("never", babble(40, seed=99))

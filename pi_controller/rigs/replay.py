@@ -196,7 +196,6 @@ class ReplayRig(Rig):
     def begin_run(
         self, run_id: str, activations: np.ndarray, options: Mapping[str, Any], rate_hz: float
     ) -> None:
-        self._caps.check_run(options, rate_hz)
         key = run_key(activations, rate_hz, options)
         candidates = self._by_key.get(key)
         if not candidates:
