@@ -56,21 +56,21 @@ class GatedClock(VirtualClock):
 
 
 class InProcessDaemon:
-    """One fake-rig daemon core over a fresh journal in `root`."""
+    """One daemon core (the fake rig unless `rig` names another) over a fresh journal in `root`."""
 
     def __init__(self, root: Path, config: DaemonConfig | None = None, *, gated: bool = False,
-                 rig_config: dict[str, Any] | None = None) -> None:
+                 rig_config: dict[str, Any] | None = None, rig: str = "fake") -> None:
         self.config = config or DaemonConfig(journal=root / "journal", clock="virtual",
                                              realtime=False)
         self.clock = GatedClock(gated)
-        rig = create_rig("fake", rig_config or {}, seed=self.config.seed)
+        plant = create_rig(rig, rig_config or {}, seed=self.config.seed)
         self.telemetry: list[dict[str, Any]] = []
-        executor = ThreadExecutor(rig, self.clock, self.config.safety, realtime=False,
+        executor = ThreadExecutor(plant, self.clock, self.config.safety, realtime=False,
                                   gc_off=False)
         publisher = TelemetryPublisher(
             lambda data: self.telemetry.append(decode_envelope(data).body),
             self.config.telemetry_decimation)
-        self.runs = RunLifecycle(self.config, rig.capabilities(), Journal(self.config.journal),
+        self.runs = RunLifecycle(self.config, plant.capabilities(), Journal(self.config.journal),
                                  executor, publisher)
         self.dispatcher = Dispatcher(self.config, self.runs, "tcp://127.0.0.1:1")
 

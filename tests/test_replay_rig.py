@@ -21,6 +21,8 @@ from pi_controller.rig import Rig
 from pi_controller.rigs import create_rig
 from pi_controller.rigs.replay import LOOP_FLAGS, OWN_RUNS, replay_daemon_config
 from protocol.columns import COLUMN_NAMES, DUTY, ENERGY, FLAG_FAULT, POWER, ROW_DTYPE
+from protocol.errors import RemoteError
+from tests.daemon_inproc import InProcessDaemon
 from tests.rig_contract import RATE_HZ, RigContract, babble, run_ticks
 
 #: The sequences the contract suite runs (run_id → activations), recorded once per module.
@@ -184,6 +186,24 @@ def test_where_the_recording_and_the_daemons_own_runs_go(tmp_path: Path) -> None
         replay_daemon_config(load_config(None, {"rig": "replay", "journal": tmp_path}), tmp_path)
     with pytest.raises(ConfigError, match="--replay-journal: only the replay rig"):
         replay_daemon_config(load_config(None, {"rig": "fake"}), tmp_path)
+
+
+def test_the_daemon_core_answers_a_recorded_run_as_recorded_and_refuses_others(
+        recording: Path, tmp_path: Path) -> None:
+    daemon = InProcessDaemon(tmp_path, rig="replay", rig_config={"journal": str(recording)})
+    try:
+        daemon.request("start_run", {"run_id": "again", "activations": CONTRACT_RUNS["high"]})
+        assert daemon.wait_done("again")["state"] == "complete"
+        columns = daemon.request("fetch", {"run_id": "again", "offset": 0, "max_rows": 100})["columns"]
+        rows = recorded_rows(recording, "high")
+        for name in COLUMN_NAMES:
+            np.testing.assert_array_equal(columns[name], rows[name], err_msg=name)
+        with pytest.raises(RemoteError) as info:
+            daemon.request("start_run", {"run_id": "new", "activations": babble(40, seed=99)})
+        assert info.value.code == "bad_activations" and "a replay rig serves only recorded runs" \
+            in info.value.message
+    finally:
+        daemon.close()
 
 
 @pytest.mark.slow
