@@ -148,14 +148,15 @@ def test_a_map_as_npz_predicts_with_numpy_alone(session: Path, tmp_path: Path) -
     assert report["kind"] == "map" and report["files"][0]["path"] == "map-0000.npz"
     with np.load(tmp_path / "map-0000.npz", allow_pickle=False) as npz:
         arrays = {name: npz[name] for name in npz.files}
+    assert (str(arrays["format"]), int(arrays["version"])) == ("g2p-map-npz", 1)
     document = json.loads(str(arrays["config_json"]))
-    assert document["format"] == "g2p-map-npz" and document["config"]["hidden"] == 15
+    assert document["format"] == "g2p-inverse-map" and document["config"]["hidden"] == 15
     assert arrays["w1"].shape == (15, 7) and arrays["w2"].shape == (3, 16)
     kin = np.random.default_rng(9).normal(size=(40, 6)) * [20, 100, 1000, 20, 100, 1000]
     # the formula of docs/formats.md, in numpy
     u = 2 * (kin - arrays["x_min"]) / (arrays["x_max"] - arrays["x_min"]) - 1
     h = np.tanh(np.hstack([u, np.ones((40, 1))]) @ arrays["w1"].T)
-    v = np.tanh(np.hstack([h, np.ones((40, 1))]) @ arrays["w2"].T)
+    v = np.hstack([h, np.ones((40, 1))]) @ arrays["w2"].T
     predicted = (v + 1) * (arrays["y_max"] - arrays["y_min"]) / 2 + arrays["y_min"]
     expected = Session.open(session).load_map(0).predict(kin)
     np.testing.assert_allclose(predicted, expected, rtol=1e-12, atol=1e-12)
