@@ -4,8 +4,8 @@
 tests drive it directly. `Daemon` owns the ROUTER and PUB sockets and the serving loop:
 it receives, dispatches, sends, and between messages lets the run lifecycle
 (`pi_controller.runs`) publish telemetry, finish an ended run and apply the idle timeout.
-All of this runs on the main thread; the run's ticks and its journal have their own
-threads (docs/design.md §3).
+All of this runs on the main thread; the run's ticks run in the loop process
+(`pi_controller.loop_process`), its journal in a thread (docs/design.md §3).
 """
 
 from __future__ import annotations
@@ -24,13 +24,11 @@ import zmq
 
 import protocol
 from pi_controller.calibration_store import write_calibration
-from pi_controller.clock import Clock, RealClock, VirtualClock
 from pi_controller.config import DaemonConfig
 from pi_controller.errors import ConfigError
-from pi_controller.executor import ThreadExecutor
 from pi_controller.journal import Journal
 from pi_controller.logs import event
-from pi_controller.rigs import create_rig
+from pi_controller.loop_process import LoopProcess, LoopSpec
 from pi_controller.run_plan import plan_run, rate_range
 from pi_controller.run_telemetry import TelemetryPublisher
 from pi_controller.runs import RunLifecycle
@@ -244,27 +242,25 @@ class Daemon:
                         f"{endpoint.option}: refusing to serve {endpoint.text} without CURVE keys "
                         "(give --keys DIR, or --insecure to accept plain TCP)"
                     )
-        rig = create_rig(config.rig_name, config.rig, seed=config.seed)
+        # sockets, then the rig, then the journal: a bad endpoint, key or rig leaves
+        # nothing on disk and no loop process behind
+        self.sockets = ServerSockets(bind, telemetry, config.keys)
         try:
-            caps = rig.capabilities()
-            clock: Clock = VirtualClock() if config.clock == "virtual" else RealClock()
-            # sockets before the journal: a bad endpoint or key leaves nothing on disk
-            self.sockets = ServerSockets(bind, telemetry, config.keys)
+            self.loop = LoopProcess(LoopSpec(  # the rig is built there, outputs off
+                config.rig_name, config.rig, config.seed, config.clock, config.safety,
+                config.realtime, config.cpu, config.run.max_ticks))
         except BaseException:
-            rig.close()
+            self.sockets.close()
             raise
         try:
             journal = Journal(config.journal, retention_days=config.retention_days,
                               retention_mb=config.retention_mb)
         except BaseException:
             self.sockets.close()
-            rig.close()
+            self.loop.close()
             raise
-        executor = ThreadExecutor(rig, clock, config.safety,
-                                  realtime=config.realtime and config.clock == "real",
-                                  gc_off=config.realtime, cpu=config.cpu)
         publisher = TelemetryPublisher(self._send_telemetry, config.telemetry_decimation)
-        self.runs = RunLifecycle(config, caps, journal, executor, publisher)
+        self.runs = RunLifecycle(config, self.loop.caps, journal, self.loop, publisher)
         self.dispatcher = Dispatcher(config, self.runs, self.sockets.telemetry_endpoint)
         self.shutdown_requested = threading.Event()
         self.watchdog = Watchdog()  # systemd READY=1 / WATCHDOG=1 (no-op outside systemd)
@@ -297,13 +293,15 @@ class Daemon:
         """Answer requests until SIGTERM/SIGINT; then stop the run, idle, close."""
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: self.shutdown_requested.set())
-        # The loop thread waits for the GIL whenever the main thread runs Python; a 1 ms
-        # switch interval (default 5 ms) bounds that wait well under one 12.8 ms tick.
+        # The loop pipe's reader and the journal writer wait for the GIL whenever the main
+        # thread runs Python; a 1 ms switch interval (default 5 ms) bounds that wait, so a
+        # dead loop process or a journal failure is acted on within a tick.
         sys.setswitchinterval(0.001)
         self.runs.journal.apply_retention()
         event(log, "serving", event="serving", endpoint=self.sockets.endpoint,
               telemetry=self.sockets.telemetry_endpoint, rig=self.runs.caps.name,
-              clock=self.config.clock, curve=self.config.keys is not None)
+              clock=self.config.clock, curve=self.config.keys is not None,
+              loop_pid=self.loop.proc.pid, realtime=self.loop.realtime)
         self.write_ready_file()
         self.watchdog.ready()
         poller = zmq.Poller()
