@@ -110,7 +110,9 @@ class Rig(abc.ABC):
         The run was planned by `pi_controller.run_plan.plan_run`: `rate_hz` is within the
         capabilities' range and `options` holds only advertised features, each of its kind
         and among its choices. The rig checks only what that cannot: the values of its own
-        features (raising `RunRefused` naming the feature). Nothing moves before this returns.
+        features (raising `RunRefused` naming the feature), and a replay rig whether it holds
+        a recording of the sequence (`RunRefused` with field "activations"). Nothing moves
+        before this returns.
         """
 
     @abc.abstractmethod

@@ -156,6 +156,8 @@ class RunLifecycle:
         try:
             self.executor.prepare(plan)
         except RunRefused as exc:
+            if exc.field == "activations":  # a replay rig without a recording of them
+                raise ProtocolError(ErrorCode.BAD_ACTIVATIONS, str(exc)) from None
             raise ProtocolError(ErrorCode.BAD_OPTION, str(exc), {"option": exc.field}) from None
         try:
             record = self.journal.create(run_id, self._meta(plan), plan.requested)
