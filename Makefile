@@ -1,27 +1,24 @@
 # G2P rig — one entry point for setup, tests, the demo and benchmarks.
-# Every target that needs Python runs `setup` first (a stamp file makes it a no-op once done).
+# Every target that needs Python first installs what it needs into .venv (tools/setup_env.py:
+# uv when it can be had, pip otherwise; a stamp makes it a no-op once done). Exact pins live
+# in constraints.txt; pyproject.toml keeps only ranges.
 
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed
-PIP    := $(BIN)/python -m pip
-# Exact pins live in constraints.txt; pyproject.toml keeps only ranges.
-INSTALL := $(PIP) install --quiet -c constraints.txt
+SETUP  := $(PYTHON) tools/setup_env.py $(VENV)
 
 .DEFAULT_GOAL := help
-.PHONY: help setup system-packages test test-fast demo bench lint deploy deploy-keys undeploy wheelhouse clean
+.PHONY: help setup setup-demo system-packages test test-fast demo bench lint deploy deploy-keys undeploy wheelhouse clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
 
-$(STAMP): pyproject.toml constraints.txt
-	$(PYTHON) -m venv $(VENV)
-	$(PIP) install --quiet --upgrade pip
-	$(INSTALL) -e '.[dev]'
-	touch $@
+setup: ## create .venv and install everything (host, pi, sim, cluster, test and lint tools)
+	@$(SETUP) dev
 
-setup: $(STAMP) ## create .venv and install everything (host, pi, sim, dev)
+setup-demo: ## create .venv with only what the demo needs (host, sim)
+	@$(SETUP) host,sim
 
 system-packages: ## the Debian packages the deploy test needs (sshd, rsync, sudo, systemd-analyze)
 	@sh deploy/system-packages.sh
@@ -32,7 +29,7 @@ test: setup system-packages ## the full suite, end-to-end tests included
 test-fast: setup ## the quick loop: everything but the slow end-to-end tests
 	$(BIN)/python -m pytest -q -m "not slow" -x
 
-demo: setup ## simulated daemon + a full G2P treadmill session
+demo: setup-demo ## simulated daemon + a full G2P treadmill session
 	$(BIN)/g2p demo
 
 bench: setup ## run every benchmark, print a table, write bench/results.json
