@@ -7,47 +7,92 @@ Errors the learner raises on purpose (`LearnerError`) become one line on stderr,
 from __future__ import annotations
 
 import argparse
+import importlib
 import shlex
 import signal
 import sys
 from collections.abc import Sequence
 from types import FrameType
+from typing import Any, NamedTuple
 
-from host_learner.commands import (
-    air,
-    calibrate,
-    demo,
-    jog,
-    keys,
-    lag_scan,
-    monitor,
-    perturb,
-    report,
-    status,
-    stop,
-    survey,
-    sweep,
-    track,
-    train_map,
-    treadmill,
-)
 from host_learner.errors import LearnerError, Terminated
-from protocol.cli_args import OneLineParser, version_line
-from protocol.endpoints import EndpointError
-from protocol.keys import KeyFileError
+from protocol.cli_args import OneLineParser, VersionAction
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The `g2p` parser with every subcommand registered."""
+class Command(NamedTuple):
+    """One `g2p` subcommand: where its parser is built, and its line in `g2p --help`."""
+
+    name: str
+    module: str  #: the module under host_learner/commands/ whose `register` adds it
+    help: str
+
+
+#: Every subcommand, in the order of `g2p --help` (the rig, experiments, analysis, bring-up).
+#: A new command is one line here plus a module with `register(subparsers)`, which adds the
+#: command's parser without a `help=` (it comes from this table). Only the module of the
+#: command being run is imported, so `g2p --help` and every other command start fast.
+COMMANDS: tuple[Command, ...] = (
+    Command("keys", "keys", "CURVE keys of this host"),
+    Command("status", "status", "the daemon's identity, state and runs"),
+    Command("abort", "stop", "stop the run in progress"),
+    Command("estop", "stop", "latch the e-stop: stop any run, outputs off, refuse new runs"),
+    Command("clear-estop", "stop", "unlatch the e-stop (outputs stay off until the next run)"),
+    Command("monitor", "monitor", "live view of the telemetry stream"),
+    Command("demo", "demo", "simulated daemon + a full treadmill session"),
+    Command("babble", "treadmill", "babble and train the babble-only map"),
+    Command("treadmill", "treadmill", "babble, then search for treadmill propulsion"),
+    Command("sweep", "sweep", "many treadmill sessions on simulated rigs"),
+    Command("air", "air", "movements in the air: Task A, Task B, coverage"),
+    Command("track", "track", "point-to-point and non-cyclical tracking in the air"),
+    Command("perturb", "perturb", "strike the limb mid-movement: return time and Floquet "
+                                  "multipliers"),
+    Command("reward-survey", "survey", "reward of random features, fixed map"),
+    Command("report", "report", "figures and an HTML page of a session or sweep"),
+    Command("train-map", "train_map", "train an inverse map (kinematics → activations) and report "
+                                      "its errors"),
+    Command("lag-scan", "lag_scan", "measure the activation-to-kinematics lag from a session's "
+                                    "attempts"),
+    Command("calibrate", "calibrate", "zero the joints, check directions, find limits"),
+    Command("jog", "jog", "drive the activations from the keyboard"),
+)
+
+
+class _Subcommands:
+    """The subparsers action as a command module sees it: `add_parser` takes the command's
+    help from COMMANDS and adds only the commands being built in full."""
+
+    def __init__(self, action: Any, helps: dict[str, str]) -> None:
+        self._action, self._helps = action, helps
+
+    def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser:
+        if "help" in kwargs:
+            raise TypeError(f"g2p {name}: its help line belongs in host_learner.cli.COMMANDS")
+        return self._action.add_parser(name, help=self._helps[name], **kwargs)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The `g2p` parser: every subcommand in full, or only `command` in full and the others
+    as their help line (so that only `command`'s module is imported)."""
     parser = OneLineParser(prog="g2p", description=DESCRIPTION)
-    parser.add_argument("--version", action="version", version=version_line("g2p"))
+    parser.add_argument("--version", action=VersionAction)
     parser.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
-    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    # the order of `g2p --help`: the rig, experiments, analysis, bring-up
-    for command in (keys, status, stop, monitor, demo, treadmill, sweep, air, track, perturb,
-                    survey, report, train_map, lag_scan, calibrate, jog):
-        command.register(subparsers)
+    action = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    chosen = next((c.module for c in COMMANDS if c.name == command), None)
+    registered: set[str] = set()
+    for entry in COMMANDS:
+        if command is not None and entry.module != chosen:
+            action.add_parser(entry.name, help=entry.help, add_help=False)
+        elif entry.module not in registered:
+            registered.add(entry.module)
+            module = importlib.import_module(f"host_learner.commands.{entry.module}")
+            helps = {c.name: c.help for c in COMMANDS if c.module == entry.module}
+            module.register(_Subcommands(action, helps))
     return parser
+
+
+def command_word(words: Sequence[str]) -> str | None:
+    """The subcommand named in `words` (the first word that is not an option), if any."""
+    return next((w for w in words if not w.startswith("-")), None)
 
 
 DESCRIPTION = ("Teach a tendon-driven leg to move (the G2P algorithm): talk to its rig daemon "
@@ -70,7 +115,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     (`args.resume_command`, set once it knows its session).
     """
     words = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(words)
+    args = build_parser(command_word(words) or "").parse_args(words)
+    from protocol.endpoints import EndpointError  # the command's module has imported both
+    from protocol.keys import KeyFileError
+
     args.argv, args.resume_command = words, None
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:

@@ -17,11 +17,9 @@ import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
-from pi_controller.config import load_config
 from pi_controller.errors import RigError
 from pi_controller.logs import setup_logging
-from protocol.cli_args import OneLineParser, positive_int, seed_int, version_line
-from protocol.keys import DAEMON_KEY, KeyFileError, allow_host, init_keys
+from protocol.cli_args import OneLineParser, VersionAction, positive_int, seed_int
 
 COMMANDS = ("serve", "keys", "selftest", "safe-off")
 
@@ -33,7 +31,7 @@ DESCRIPTION = ("The G2P rig daemon: runs a tendon-driven leg (or its simulation)
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="g2p-pi", description=DESCRIPTION)
-    parser.add_argument("--version", action="version", version=version_line("g2p-pi"))
+    parser.add_argument("--version", action=VersionAction)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -81,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
+    from pi_controller.config import load_config
     from pi_controller.server import Daemon
 
     overrides = {k: getattr(args, k) for k in
@@ -93,6 +92,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def cmd_keys_init(args: argparse.Namespace) -> int:
+    from protocol.keys import DAEMON_KEY, init_keys
+
     public = init_keys(args.keys, DAEMON_KEY, force=args.force)
     (args.keys / "authorized").mkdir(exist_ok=True)
     print(f"daemon public key: {public} (copy it to each host; the secret stays here)")
@@ -101,6 +102,8 @@ def cmd_keys_init(args: argparse.Namespace) -> int:
 
 
 def cmd_keys_allow(args: argparse.Namespace) -> int:
+    from protocol.keys import allow_host
+
     target = allow_host(args.keys, args.host_key)
     print(f"authorised {args.host_key} as {target}")
     return 0
@@ -124,6 +127,7 @@ def cmd_selftest(args: argparse.Namespace) -> int:
 
 
 def cmd_safe_off(args: argparse.Namespace) -> int:
+    from pi_controller.config import load_config
     from pi_controller.rigs import create_rig
 
     config = load_config(args.config, {"rig": args.rig})
@@ -141,6 +145,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args_list.insert(1 if args_list[:1] == ["--debug"] else 0, "serve")
     args = build_parser().parse_args(args_list)
     setup_logging()
+    from protocol.keys import KeyFileError  # zmq: only once a command runs
+
     try:
         return int(args.func(args))
     except (RigError, KeyFileError, OSError, ValueError) as exc:

@@ -17,6 +17,22 @@ def version_line(prog: str) -> str:
     return f"{prog} {__version__} (wire protocol {PROTOCOL_VERSION})"
 
 
+class VersionAction(argparse.Action):
+    """`--version`: prints `version_line(parser.prog)` and exits. The line is made only when
+    asked for (it imports the message schemas, and with them numpy), so building a parser
+    stays cheap."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS,
+                 help: str = "show the version and the wire protocol's, and exit") -> None:
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> NoReturn:
+        print(version_line(parser.prog))
+        parser.exit()
+
+
 class OneLineParser(argparse.ArgumentParser):
     """An ArgumentParser that reports a mistake as one line, `PROG: error: ... (see PROG -h)`,
     exit status 2, instead of the usage block and the error. Subparsers inherit it."""

@@ -175,12 +175,42 @@ def test_version_and_python_dash_m(module: str, prog: str) -> None:
     assert out.returncode == 0 and out.stdout.startswith(f"{prog} 0.") and "wire protocol 1" in out.stdout
 
 
-def test_g2p_help_imports_no_scipy_or_torch() -> None:
+def test_no_help_imports_scipy_torch_matplotlib_or_mujoco() -> None:
+    """`g2p --help`, `g2p-pi --help` and every `g2p COMMAND --help`, in one fresh interpreter."""
+    probe = ("import sys, contextlib, io\n"
+             "from host_learner.cli import COMMANDS, main\n"
+             "from pi_controller.cli import main as pi_main\n"
+             "for run, words in [(main, []), (pi_main, []), *((main, [c.name]) for c in COMMANDS)]:\n"
+             "    with contextlib.redirect_stdout(io.StringIO()):\n"
+             "        try: run([*words, '--help'])\n"
+             "        except SystemExit: pass\n"
+             "print(sorted({'scipy', 'torch', 'matplotlib', 'mujoco'} & set(sys.modules)))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert out.stdout.strip() == "[]", out.stderr
+
+
+def test_top_level_help_imports_no_command_module() -> None:
     probe = ("import sys, contextlib, io\n"
              "from host_learner.cli import main\n"
              "with contextlib.redirect_stdout(io.StringIO()):\n"
              "    try: main(['--help'])\n"
              "    except SystemExit: pass\n"
-             "print(sorted({'scipy', 'torch', 'matplotlib', 'mujoco'} & set(sys.modules)))")
+             "print(sorted(m for m in sys.modules if m.startswith('host_learner.commands.')\n"
+             "             or m.split('.')[0] in ('numpy', 'zmq')))")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == "[]", out.stderr
+
+
+def test_the_command_table_is_what_the_modules_register() -> None:
+    """Each module adds exactly its COMMANDS entries, and a parser built for one command lists
+    every command with the same help line as the full parser does."""
+    from host_learner.cli import COMMANDS, build_parser
+
+    def listing(parser: argparse.ArgumentParser) -> list[tuple[str, str | None]]:
+        action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        return [(c.dest, c.help) for c in action._choices_actions]
+
+    full = listing(build_parser())
+    assert full == [(c.name, c.help) for c in COMMANDS]
+    for command in ("status", "babble", "estop", "nonsense", ""):
+        assert listing(build_parser(command)) == full

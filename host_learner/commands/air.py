@@ -33,8 +33,7 @@ MIN_BOX_REPLICATES = 5
 
 
 def register(subparsers: Any) -> None:
-    air = subparsers.add_parser("air", help="movements in the air: Task A, Task B, coverage",
-                                description=__doc__,
+    air = subparsers.add_parser("air", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     tasks = air.add_subparsers(dest="air_command", required=True, metavar="TASK")
     single = tasks.add_parser("single", help="Task A: one trajectory refined over 5 attempts")

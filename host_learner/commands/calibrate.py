@@ -40,7 +40,7 @@ MIN_MOVE_DEG = 2.0  #: a smaller change does not count as a motion when checking
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("calibrate", help="zero the joints, check directions, find limits")
+    parser = subparsers.add_parser("calibrate")
     add_rig_args(parser)
     parser.add_argument("--tension", type=float, default=0.5,
                         help="activation reached by the checks and sweeps, [0, 1] (default %(default)s)")

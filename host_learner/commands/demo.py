@@ -26,7 +26,7 @@ DEFAULT_SEED = 5
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("demo", help="simulated daemon + a full treadmill session",
+    parser = subparsers.add_parser("demo",
                                    description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
     add_session_args(parser, seed_help=f"session seed (default {DEFAULT_SEED}, fixed so that demos "

@@ -38,7 +38,7 @@ KEYS: dict[str, tuple[int, int]] = {"q": (0, 1), "a": (0, -1), "w": (1, 1), "s":
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("jog", help="drive the activations from the keyboard")
+    parser = subparsers.add_parser("jog")
     add_rig_args(parser)
     parser.add_argument("--step", type=float, default=0.05,
                         help="activation change per key press (default %(default)s)")

@@ -12,7 +12,7 @@ from protocol.keys import HOST_KEY, KeyFileError, init_keys
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("keys", help="CURVE keys of this host")
+    parser = subparsers.add_parser("keys")
     sub = parser.add_subparsers(dest="keys_command", required=True)
     init = sub.add_parser("init", help="create the host keypair")
     init.add_argument("--keys", type=Path, default=DEFAULT_KEYS,

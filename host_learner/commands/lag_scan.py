@@ -23,7 +23,6 @@ from protocol.cli_args import non_negative_int, seed_int
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "lag-scan",
-        help="measure the activation-to-kinematics lag from a session's attempts",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

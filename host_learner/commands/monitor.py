@@ -18,7 +18,7 @@ from protocol.telemetry import TelemetrySubscriber
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("monitor", help="live view of the telemetry stream")
+    parser = subparsers.add_parser("monitor")
     add_rig_args(parser)
     parser.add_argument("--duration", type=positive_float, help="stop after this many seconds")
     parser.add_argument("--lines", action="store_true",

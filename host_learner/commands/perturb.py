@@ -25,8 +25,7 @@ SETTINGS, STRIKE = PerturbSettings(), StrikePlan()
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("perturb", help="strike the limb mid-movement: return time and "
-                                                   "Floquet multipliers", description=__doc__,
+    parser = subparsers.add_parser("perturb", description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
     add_rig_args(parser)
     add_air_args(parser)

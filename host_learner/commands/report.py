@@ -14,7 +14,7 @@ from typing import Any
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("report", help="figures and an HTML page of a session or sweep",
+    parser = subparsers.add_parser("report",
                                    description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("path", type=Path, help="a session folder or a sweep folder")

@@ -10,7 +10,7 @@ from host_learner.commands.rig_args import add_rig_args, connect
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("status", help="the daemon's identity, state and runs")
+    parser = subparsers.add_parser("status")
     add_rig_args(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=run)

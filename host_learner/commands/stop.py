@@ -21,12 +21,8 @@ from host_learner.errors import LearnerError
 
 
 def register(subparsers: Any) -> None:
-    for name, helptext, func in (
-            ("abort", "stop the run in progress", run_abort),
-            ("estop", "latch the e-stop: stop any run, outputs off, refuse new runs", run_estop),
-            ("clear-estop", "unlatch the e-stop (outputs stay off until the next run)",
-             run_clear)):
-        parser = subparsers.add_parser(name, help=helptext, description=__doc__,
+    for name, func in (("abort", run_abort), ("estop", run_estop), ("clear-estop", run_clear)):
+        parser = subparsers.add_parser(name, description=__doc__,
                                        formatter_class=argparse.RawDescriptionHelpFormatter)
         add_rig_args(parser)
         parser.add_argument("--json", action="store_true", help="print the daemon's reply as JSON")

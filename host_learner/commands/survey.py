@@ -28,7 +28,6 @@ from protocol.cli_args import positive_int, seed_int
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "reward-survey",
-        help="reward of random features, fixed map",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -27,7 +27,7 @@ from host_learner.errors import LearnerError
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("sweep", help="many treadmill sessions on simulated rigs",
+    parser = subparsers.add_parser("sweep",
                                    description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
     experiments = parser.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")

@@ -37,7 +37,7 @@ DEFAULT_FILES = (SHIPPED / "point_to_point.g2pt", SHIPPED / "non_cyclical.g2pt")
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("track", help="point-to-point and non-cyclical tracking in the air",
+    parser = subparsers.add_parser("track",
                                    description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
     add_rig_args(parser)

@@ -32,7 +32,6 @@ def register(subparsers: Any) -> None:
     defaults = MapConfig()
     parser = subparsers.add_parser(
         "train-map",
-        help="train an inverse map (kinematics → activations) and report its errors",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

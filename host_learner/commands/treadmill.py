@@ -35,9 +35,8 @@ MAX_SESSION_NAME = 80
 
 
 def register(subparsers: Any) -> None:
-    for name, helptext in (("babble", "babble and train the babble-only map"),
-                           ("treadmill", "babble, then search for treadmill propulsion")):
-        parser = subparsers.add_parser(name, help=helptext, description=__doc__,
+    for name in ("babble", "treadmill"):
+        parser = subparsers.add_parser(name, description=__doc__,
                                        formatter_class=argparse.RawDescriptionHelpFormatter)
         add_rig_args(parser)
         add_session_args(parser, search=(name == "treadmill"))
