@@ -1,8 +1,10 @@
 """Benchmark: the wire protocol.
 
-(a) The codec on a babble-sized log (23,400 ticks × 10 float64 columns) inside an
-    envelope, encode + decode, beside plain msgpack of the same data as nested lists
-    (what msgpack-numpy-free code would otherwise send).
+(a) The codec on a babble-sized log (23,400 ticks × 10 float64 columns): decode, and
+    encode + decode inside an envelope, each against a plain memory copy of the same
+    bytes (`numpy.copyto` into a preallocated array) timed in the same run. Floor: at
+    most 3× that copy. Beside them, plain msgpack of the same data as nested lists (what
+    msgpack-numpy-free code would otherwise send).
 (b) Round-trip latency of a small request (`status`) over tcp loopback to the real
     daemon subprocess (fake rig, virtual clock), with CURVE and with plain TCP.
 
@@ -22,20 +24,32 @@ import numpy as np
 
 from bench.common import row, time_calls
 from host_learner.local_daemon import KeySet, LocalDaemon
+from protocol import codec
 from protocol.messages import Envelope, decode_envelope
 
 ROWS, COLS = 23_400, 10  # a 5-minute babble at 78 Hz, ten columns
-CODEC_REPEATS = 30
+CODEC_REPEATS = 60
 LIST_REPEATS = 30
 WARMUP_REQUESTS = 30
 REQUESTS = 300
+#: Floor of the codec (issue: decode as views, copy once otherwise): ≤ this × a memcpy.
+MAX_OVER_MEMCPY = 3.0
 REPO = Path(__file__).resolve().parents[1]
 
 
 def bench_codec() -> list[dict[str, Any]]:
     data = np.random.default_rng(0).random((ROWS, COLS))
+    target = np.empty_like(data)
     env = Envelope("fetch_reply", {"run_id": "bench", "log": data})
+    message = env.encode()
+    array_alone = codec.encode(data)
     as_lists = data.tolist()
+
+    def memcpy() -> None:
+        np.copyto(target, data)
+
+    def decode() -> None:
+        assert codec.decode(array_alone).shape == (ROWS, COLS)
 
     def with_codec() -> None:
         out = decode_envelope(env.encode())
@@ -49,15 +63,29 @@ def bench_codec() -> list[dict[str, Any]]:
         out = msgpack.unpackb(msgpack.packb({"log": as_lists}))
         assert len(out["log"]) == ROWS
 
-    with_codec()
-    with_lists()
+    for fn in (memcpy, decode, with_codec, with_lists):
+        fn()
+    copy_times = time_calls(memcpy, CODEC_REPEATS)
+    decode_times = time_calls(decode, CODEC_REPEATS)
     codec_times = time_calls(with_codec, CODEC_REPEATS)
     list_times = time_calls(with_lists, LIST_REPEATS)
     pack_only = statistics.median(time_calls(msgpack_only, LIST_REPEATS))
-    ratio = statistics.median(list_times) / statistics.median(codec_times)
+    copy_s = statistics.median(copy_times)
+
+    def over_copy(times: list[float]) -> float:
+        return round(statistics.median(times) / copy_s, 2)
+
+    floor = f"≤ {MAX_OVER_MEMCPY:g}× a memcpy of the {data.nbytes}-byte payload, same run"
     return [
-        row("protocol", "codec_array_23400x10_f8", codec_times, bytes=len(env.encode()),
-             lists_over_codec=round(ratio, 1)),
+        row("protocol", "memcpy_23400x10_f8", copy_times, bytes=data.nbytes),
+        row("protocol", "codec_decode_23400x10_f8", decode_times, bytes=len(array_alone),
+            over_memcpy=over_copy(decode_times),
+            floor_met=over_copy(decode_times) <= MAX_OVER_MEMCPY, floor=f"decode {floor}"),
+        row("protocol", "codec_array_23400x10_f8", codec_times, bytes=len(message),
+            lists_over_codec=round(statistics.median(list_times) / statistics.median(codec_times), 1),
+            over_memcpy=over_copy(codec_times),
+            floor_met=over_copy(codec_times) <= MAX_OVER_MEMCPY,
+            floor=f"encode + decode in an envelope {floor}"),
         row("protocol", "msgpack_nested_lists_23400x10", list_times,
              bytes=len(msgpack.packb({"log": as_lists})), msgpack_only_median_s=pack_only),
     ]
@@ -87,7 +115,7 @@ def bench_roundtrip() -> list[dict[str, Any]]:
 
 
 def run() -> list[dict[str, Any]]:
-    """Four table rows: codec vs nested lists, then CURVE vs plain round trips."""
+    """Six table rows: memcpy, the codec and nested lists, then CURVE vs plain round trips."""
     return bench_codec() + bench_roundtrip()
 
 

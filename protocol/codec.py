@@ -4,11 +4,18 @@ An array travels as msgpack extension type 1 whose payload is the msgpack of
 `[dtype_str, shape_list, raw_bytes]` (little-endian, C order). Only the dtypes in
 ALLOWED_DTYPES are accepted. `decode` raises `ProtocolError` (BAD_MESSAGE, or TOO_LARGE
 over `max_bytes`) for any garbage and never anything else.
+
+Copies of an array's bytes: the encoder makes the ext payload (one copy) and msgpack packs
+it into the message; the decoder gets the payload from msgpack (one copy) and returns a
+read-only view on it when its raw bytes start at a multiple of the item size, else one
+more copy, also read-only. The encoder picks msgpack formats that put the raw bytes at a
+multiple of 8 into the payload (docs/protocol.md §2.2), so its own arrays decode as views.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 from typing import Any
 
 import msgpack
@@ -22,6 +29,37 @@ ALLOWED_DTYPES = frozenset(
     {"<f8", "<f4", "<i8", "<i4", "<i2", "|i1", "<u8", "<u4", "<u2", "|u1", "|b1"}
 )
 MAX_NDIM = 4
+#: Raw bytes start at a multiple of this many bytes into the payload: the largest itemsize.
+RAW_ALIGNMENT = 8
+
+# msgpack headers with a choice of width, for padding the payload's header (all strings
+# are 3 bytes, every allowed dtype string is): padding bytes → header
+_ARRAY3 = {0: b"\x93", 2: b"\xdc\x00\x03", 4: b"\xdd\x00\x00\x00\x03"}  # fixarray, array 16, 32
+_STR3 = {0: b"\xa3", 1: b"\xd9\x03", 2: b"\xda\x00\x03", 4: b"\xdb\x00\x00\x00\x03"}
+#: (outer array, dtype string, shape array) padding that adds up to each padding 0..7.
+_PADDINGS = {(a + s + n) % RAW_ALIGNMENT: (a, s, n) for a in _ARRAY3 for s in _STR3
+             for n in (0, 2, 4) if a + s + n < RAW_ALIGNMENT}
+#: Bytes before `raw` in a payload that holds at most MAX_NDIM dims: array 32, str 32 with
+#: three bytes, array 32 with uint64 dims, bin 32.
+_MAX_HEADER = 5 + 8 + 5 + 9 * MAX_NDIM + 5
+#: bin 8/16/32 marker → bytes of its big-endian length
+_BIN_LENGTH_BYTES = {0xC4: 1, 0xC5: 2, 0xC6: 4}
+
+
+def _shape_array(shape: tuple[int, ...], padding: int) -> bytes:
+    n = len(shape)
+    header = {0: bytes([0x90 | n]), 2: b"\xdc" + n.to_bytes(2, "big"),
+              4: b"\xdd" + n.to_bytes(4, "big")}[padding]
+    return header + b"".join(msgpack.packb(d) for d in shape)
+
+
+def _array_payload(dtype: str, shape: tuple[int, ...], raw: memoryview | bytes) -> bytes:
+    """msgpack of [dtype, shape, raw] whose raw bytes start at a multiple of RAW_ALIGNMENT."""
+    plain = 1 + 4 + len(_shape_array(shape, 0)) + 5  # fixarray, fixstr, shape, bin 32
+    outer, text, dims = _PADDINGS[-plain % RAW_ALIGNMENT]
+    header = (_ARRAY3[outer] + _STR3[text] + dtype.encode("ascii") + _shape_array(shape, dims)
+              + b"\xc6" + len(raw).to_bytes(4, "big"))
+    return b"".join((header, raw))
 
 
 def _default(obj: Any) -> Any:
@@ -34,22 +72,50 @@ def _default(obj: Any) -> Any:
         dtype = arr.dtype.str
         if dtype not in ALLOWED_DTYPES:
             raise TypeError(f"arrays of dtype {arr.dtype} cannot be sent")
-        # A byte view of the array, not .tobytes(): msgpack copies it once into the payload.
+        # A byte view of the array, not .tobytes(): the payload is its one copy.
         raw = memoryview(arr.reshape(-1)).cast("B") if arr.size else b""  # type: ignore[arg-type]
-        payload = msgpack.packb([dtype, list(arr.shape), raw], use_bin_type=True)
-        return msgpack.ExtType(ARRAY_EXT, payload)
+        return msgpack.ExtType(ARRAY_EXT, _array_payload(dtype, arr.shape, raw))
     if isinstance(obj, np.generic):
         return obj.item()
     raise TypeError(f"cannot encode {type(obj).__name__}")
 
 
+def _malformed(detail: str) -> ProtocolError:
+    return ProtocolError(ErrorCode.BAD_MESSAGE, f"malformed array: {detail}")
+
+
+def _split_payload(data: bytes) -> tuple[Any, Any, memoryview]:
+    """(dtype, shape, raw) of an array payload, `raw` a view on `data`; msgpack parses the
+    header, the bin's own header is read here so that its bytes are not copied."""
+    head = msgpack.Unpacker(raw=False, strict_map_key=True, max_buffer_size=_MAX_HEADER)
+    head.feed(data[:_MAX_HEADER])
+    try:
+        items = head.read_array_header()
+        dtype, shape = head.unpack(), head.unpack()
+    except msgpack.OutOfData:
+        raise _malformed("truncated or oversized header") from None
+    except Exception as exc:
+        raise _malformed(f"{type(exc).__name__} {exc}".rstrip()) from None
+    if items != 3:
+        raise _malformed(f"{items} items, not [dtype, shape, raw]")
+    at = head.tell()
+    length_bytes = _BIN_LENGTH_BYTES.get(data[at]) if at < len(data) else None
+    if length_bytes is None:
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, "array data must be bytes")
+    start = at + 1 + length_bytes
+    if start > len(data):
+        raise _malformed("truncated data header")
+    end = start + int.from_bytes(data[at + 1:start], "big")
+    if end != len(data):
+        raise _malformed(f"{len(data) - end} bytes after the data" if end < len(data)
+                         else "truncated data")
+    return dtype, shape, memoryview(data)[start:end]
+
+
 def _ext_hook(code: int, data: bytes) -> Any:
     if code != ARRAY_EXT:
         raise ProtocolError(ErrorCode.BAD_MESSAGE, f"unknown msgpack extension type {code}")
-    try:
-        dtype, shape, raw = msgpack.unpackb(data, raw=False, use_list=True, strict_map_key=True)
-    except Exception as exc:
-        raise ProtocolError(ErrorCode.BAD_MESSAGE, f"malformed array: {exc}") from None
+    dtype, shape, raw = _split_payload(data)
     if not isinstance(dtype, str) or dtype not in ALLOWED_DTYPES:
         raise ProtocolError(ErrorCode.BAD_MESSAGE, f"array dtype {dtype!r} is not allowed")
     if (
@@ -58,8 +124,6 @@ def _ext_hook(code: int, data: bytes) -> Any:
         or not all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape)
     ):
         raise ProtocolError(ErrorCode.BAD_MESSAGE, f"array shape {shape!r} is not valid")
-    if not isinstance(raw, bytes):
-        raise ProtocolError(ErrorCode.BAD_MESSAGE, "array data must be bytes")
     itemsize = np.dtype(dtype).itemsize
     # Exact integer product: numpy's int64 product wraps (e.g. [2**32, 2**32] -> 0), which
     # would let a bogus shape pass the size check.
@@ -70,9 +134,13 @@ def _ext_hook(code: int, data: bytes) -> Any:
             f"array declares shape {shape} of {dtype} ({expected} bytes) but carries {len(raw)}",
         )
     try:
-        return np.frombuffer(raw, dtype=dtype).reshape(shape).copy()
+        arr = np.frombuffer(raw, dtype=dtype).reshape(shape)  # read-only: `data` is bytes
     except ValueError as exc:  # e.g. [0, 2**62]: zero bytes, but too big a shape for numpy
         raise ProtocolError(ErrorCode.BAD_MESSAGE, f"array shape {shape!r} is not valid: {exc}") from None
+    if not arr.flags.aligned:
+        arr = arr.copy()
+        arr.flags.writeable = False
+    return arr
 
 
 _TIMESTAMP_REFUSED = "msgpack extension type -1 (timestamp) is not allowed"
@@ -98,47 +166,67 @@ def _check_pairs(pairs: list[tuple[Any, Any]]) -> dict[Any, Any]:
     return obj
 
 
+#: Each thread keeps one Packer, whose buffer then stays allocated from one message to the
+#: next (a fresh multi-megabyte buffer per message costs more in page faults than the
+#: copy); one that has packed a message over this size is dropped instead of kept.
+_KEEP_PACKER_BYTES = 8 << 20
+_packers = threading.local()
+
+
 def encode(obj: Any) -> bytes:
     """Encode plain data (dict/list/str/int/float/bool/None/bytes) and numpy arrays."""
-    return msgpack.packb(obj, default=_default, use_bin_type=True, strict_types=False)
+    packer = getattr(_packers, "packer", None)
+    if packer is None:
+        packer = msgpack.Packer(default=_default, use_bin_type=True, strict_types=False)
+    try:
+        data: bytes = packer.pack(obj)
+    except BaseException:
+        packer = None  # a failed pack may leave bytes behind in the buffer
+        raise
+    finally:
+        _packers.packer = packer
+    if len(data) > _KEEP_PACKER_BYTES:
+        _packers.packer = None
+    return data
 
 
 def decode(data: bytes, max_bytes: int = MAX_MESSAGE_BYTES) -> Any:
-    """Decode one message; any malformed or oversized input raises ProtocolError."""
+    """Decode one message; any malformed or oversized input raises ProtocolError.
+
+    Arrays come back read-only (views on the message's array payloads, see the module
+    docstring): copy one to change it."""
     if len(data) > max_bytes:
         raise ProtocolError(
             ErrorCode.TOO_LARGE, f"message of {len(data)} bytes is over the {max_bytes}-byte limit"
         )
-    unpacker = msgpack.Unpacker(
-        raw=False,
-        ext_hook=_ext_hook,
-        list_hook=_check_list,
-        object_pairs_hook=_check_pairs,
-        strict_map_key=True,
-        max_buffer_size=max_bytes,
-        max_str_len=max_bytes,
-        max_bin_len=max_bytes,
-        max_ext_len=max_bytes,
-        max_array_len=1_000_000,
-        max_map_len=100_000,
-    )
     try:
-        unpacker.feed(data)
-        obj = unpacker.unpack()
+        # unpackb reads `data` in place (no copy) and refuses trailing bytes (ExtraData)
+        obj = msgpack.unpackb(
+            data,
+            raw=False,
+            ext_hook=_ext_hook,
+            list_hook=_check_list,
+            object_pairs_hook=_check_pairs,
+            strict_map_key=True,
+            max_str_len=max_bytes,
+            max_bin_len=max_bytes,
+            max_ext_len=max_bytes,
+            max_array_len=1_000_000,
+            max_map_len=100_000,
+        )
     except ProtocolError:
         raise
-    except msgpack.OutOfData:
-        raise ProtocolError(ErrorCode.BAD_MESSAGE, "truncated message") from None
+    except msgpack.ExtraData as exc:
+        raise ProtocolError(
+            ErrorCode.BAD_MESSAGE, f"{len(exc.extra)} trailing bytes after the message"
+        ) from None
+    except ValueError as exc:
+        if "incomplete input" in str(exc):
+            raise ProtocolError(ErrorCode.BAD_MESSAGE, "truncated message") from None
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, f"undecodable message: ValueError {exc}") from None
     except Exception as exc:
         detail = f"{type(exc).__name__} {exc}".rstrip()
         raise ProtocolError(ErrorCode.BAD_MESSAGE, f"undecodable message: {detail}") from None
     if type(obj) is msgpack.Timestamp:
         raise ProtocolError(ErrorCode.BAD_MESSAGE, _TIMESTAMP_REFUSED)
-    # Compare offsets rather than trying a second unpack: trailing bytes that are the start
-    # of an incomplete object would raise OutOfData there and be silently accepted.
-    if unpacker.tell() != len(data):
-        raise ProtocolError(
-            ErrorCode.BAD_MESSAGE,
-            f"{len(data) - unpacker.tell()} trailing bytes after the message",
-        )
     return obj

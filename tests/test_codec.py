@@ -107,8 +107,50 @@ def test_array_round_trip_inside_a_message(arr: np.ndarray) -> None:
     message = {"v": 1, "type": "x", "id": "i", "body": {"arr": arr, "nested": [{"arr": arr}]}}
     out = codec.decode(codec.encode(message))
     assert same(out, message)
-    assert out["body"]["arr"].flags.writeable  # a copy, not a view of the message buffer
-    assert out["body"]["arr"].flags.c_contiguous
+    for decoded in (out["body"]["arr"], out["body"]["nested"][0]["arr"]):
+        assert not decoded.flags.writeable  # read-only: a view on the payload, or a copy
+        assert decoded.flags.c_contiguous and decoded.flags.aligned
+        assert decoded.base is not None  # the reference encoder's payloads decode as views
+
+
+@given(arrays)
+def test_raw_bytes_start_at_a_multiple_of_8_in_the_encoders_payload(arr: np.ndarray) -> None:
+    payloads: list[bytes] = []
+    msgpack.unpackb(codec.encode(arr), ext_hook=lambda code, data: payloads.append(data))
+    (payload,) = payloads
+    dtype, shape, raw = msgpack.unpackb(payload, raw=False)  # still plain msgpack to others
+    assert (dtype, shape, raw) == (arr.dtype.str.replace("=", "<"), list(arr.shape), arr.tobytes())
+    assert payload.endswith(raw) and (len(payload) - len(raw)) % 8 == 0
+
+
+def test_a_decoded_array_cannot_be_written() -> None:
+    out = codec.decode(codec.encode(np.zeros((4, 3))))
+    with pytest.raises(ValueError, match="read-only"):
+        out[0, 0] = 1.0
+    copy = out.copy()  # what a caller that needs to change it does
+    copy[0, 0] = 1.0
+    assert out[0, 0] == 0.0
+
+
+@pytest.mark.parametrize("dtype,view", [("<f8", False), ("<i4", False), ("<u2", True)])
+def test_raw_bytes_at_any_offset_decode_as_a_view_if_aligned_else_one_copy(dtype: str,
+                                                                            view: bool) -> None:
+    """Another encoder's minimal formats put the raw bytes 10 bytes into the payload (fixarray,
+    fixstr, fixarray of two fixints, bin 8): aligned for 2-byte items, not for 4 or 8."""
+    arr = np.arange(12, dtype=dtype).reshape(3, 4)
+    out = codec.decode(array_message(dtype, [3, 4], arr.tobytes()))["a"]
+    np.testing.assert_array_equal(out, arr)
+    assert out.flags.aligned and out.flags.c_contiguous and not out.flags.writeable
+    assert (out.base is not None) == view  # a copy owns its data
+
+
+@pytest.mark.parametrize("bin_header", [b"\xc4\x08", b"\xc5\x00\x08", b"\xc6\x00\x00\x00\x08"])
+@pytest.mark.parametrize("array_header", [b"\x93", b"\xdc\x00\x03", b"\xdd\x00\x00\x00\x03"])
+def test_every_msgpack_format_of_the_payload_decodes(bin_header: bytes, array_header: bytes) -> None:
+    """bin 8/16/32 and fixarray/array 16/32 all carry the same array (protocol.md §2.2)."""
+    raw = np.arange(2, dtype="<i4").tobytes()
+    payload = array_header + b"\xd9\x03<i4" + b"\x91\xcd\x00\x02" + bin_header + raw
+    np.testing.assert_array_equal(codec.decode(with_array_ext(payload))["a"], [0, 1])
 
 
 @pytest.mark.parametrize("dtype", sorted(ALLOWED_DTYPES))
