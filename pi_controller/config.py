@@ -11,12 +11,12 @@ docs/daemon.md, a hardware rig's file in deploy/rig.example.toml):
 
 from __future__ import annotations
 
-import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pi_controller.config_tables import build, field_values
 from pi_controller.errors import ConfigError
 from pi_controller.safety import SafetyLimits
 from protocol.limits import check_run_fits
@@ -65,53 +65,18 @@ class DaemonConfig:
     config_path: Path | None = None  #: the TOML file read (g2p calibrate writes it); None: none
 
 
-def _build(cls: type, table: dict[str, Any], section: str) -> Any:
-    known = {f.name: f for f in fields(cls)}
-    kwargs: dict[str, Any] = {}
-    for key, value in table.items():
-        if key not in known:
-            raise ConfigError(f"{section}.{key}: unknown key")
-        default = getattr(cls(), key)
-        if isinstance(default, tuple):
-            if not (isinstance(value, list | tuple) and len(value) == 2
-                    and all(isinstance(v, int | float) for v in value) and value[0] < value[1]):
-                raise ConfigError(f"{section}.{key}: must be [low, high] with low < high")
-            value = (float(value[0]), float(value[1]))
-        elif isinstance(default, float):
-            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-                raise ConfigError(f"{section}.{key}: must be a number, got {value!r}")
-            value = float(value)
-        elif (isinstance(default, int) and not isinstance(default, bool)
-              and (isinstance(value, bool) or not isinstance(value, int))):
-            raise ConfigError(f"{section}.{key}: must be an integer, got {value!r}")
-        kwargs[key] = value
-    return cls(**kwargs)
+#: DaemonConfig fields that are not keys of the [daemon] table.
+_NOT_DAEMON_KEYS = ("run", "safety", "rig_name", "rig", "config_path")
 
 
-_NUMBER = (int, float)
-#: [daemon] keys and the types their values may have (None allowed for optional ones).
-_DAEMON_TYPES: dict[str, tuple[type, ...]] = {
-    "bind": (str,), "telemetry_bind": (str,), "journal": (Path,), "keys": (Path,),
-    "insecure": (bool,), "clock": (str,), "ready_file": (Path,), "seed": (int,),
-    "telemetry_decimation": (int,), "realtime": (bool,), "cpu": (int,),
-    "retention_days": _NUMBER, "retention_mb": _NUMBER,
-}
-
-
-def _check_daemon_value(key: str, value: Any) -> None:
-    types = _DAEMON_TYPES.get(key)
-    if types is None:
-        raise ConfigError(f"daemon.{key}: unknown key")
-    if value is None and getattr(DaemonConfig(), key) is None:
-        return
-    if (isinstance(value, bool) and bool not in types) or not isinstance(value, types):
-        wanted = " or ".join("path" if t is Path else t.__name__ for t in types)
-        raise ConfigError(f"daemon.{key}: must be {wanted}, got {value!r}")
-    number = float(value) if isinstance(value, int | float) else 0.0
-    if key == "telemetry_decimation" and number < 1:
-        raise ConfigError(f"daemon.{key}: must be ≥ 1, got {value}")
-    if key in ("retention_days", "retention_mb") and number < 0:
-        raise ConfigError(f"daemon.{key}: must be ≥ 0, got {value}")
+def _check_daemon_ranges(daemon: dict[str, Any]) -> None:
+    if daemon.get("clock", "real") not in ("real", "virtual"):
+        raise ConfigError(f"daemon.clock: must be 'real' or 'virtual', got {daemon['clock']!r}")
+    if daemon.get("telemetry_decimation", 1) < 1:
+        raise ConfigError(f"daemon.telemetry_decimation: must be ≥ 1, got {daemon['telemetry_decimation']}")
+    for key in ("retention_days", "retention_mb"):
+        if (daemon.get(key) or 0) < 0:
+            raise ConfigError(f"daemon.{key}: must be ≥ 0, got {daemon[key]}")
 
 
 def load_config(path: Path | None, overrides: dict[str, Any]) -> DaemonConfig:
@@ -139,14 +104,9 @@ def load_config(path: Path | None, overrides: dict[str, Any]) -> DaemonConfig:
             rig_name = value
         else:
             daemon[key] = value
-    for key in ("journal", "keys", "ready_file"):
-        if isinstance(daemon.get(key), str):
-            daemon[key] = Path(daemon[key])
-    for key, value in daemon.items():
-        _check_daemon_value(key, value)
-    if daemon.get("clock", "real") not in ("real", "virtual"):
-        raise ConfigError(f"daemon.clock: must be 'real' or 'virtual', got {daemon['clock']!r}")
-    run = _build(RunLimits, dict(data.get("run", {})), "run")
+    daemon = field_values(DaemonConfig, daemon, "daemon", skip=_NOT_DAEMON_KEYS)
+    _check_daemon_ranges(daemon)
+    run = build(RunLimits, dict(data.get("run", {})), "run")
     if not 0.0 <= run.activation_min < run.activation_max <= 1.0:
         raise ConfigError("run.activation_min/max: need 0 ≤ min < max ≤ 1")
     if not 0 < run.min_rate_hz <= run.rate_hz <= run.max_rate_hz:
@@ -155,7 +115,7 @@ def load_config(path: Path | None, overrides: dict[str, Any]) -> DaemonConfig:
         check_run_fits(run.max_ticks)
     except ValueError as exc:
         raise ConfigError(f"run.max_run_s: {exc}") from None
-    safety = _build(SafetyLimits, dict(data.get("safety", {})), "safety")
+    safety = build(SafetyLimits, dict(data.get("safety", {})), "safety")
     if rig_name is None:  # never a silent fake rig: the command acts on the rig it is told
         where = f"{path} has no [rig] name" if path is not None else "no --config given"
         raise ConfigError(f"no rig named ({where}): give --config FILE whose [rig] names it, "

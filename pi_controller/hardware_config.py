@@ -15,19 +15,18 @@ Every validation error is a `ConfigError` whose message starts with the key path
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
-import typing
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pi_controller.config_tables import build, field_values
 from pi_controller.drivers.pwm import BACKENDS, HARDWARE_PWM_PINS
 from pi_controller.errors import ConfigError
+from protocol.columns import MOTORS
 
 ENCODERS = ("hip", "knee")
-MOTORS = ("m0", "m1", "m2")
 
 #: GPIO pins of gpiozero's hardware SPI port 0: chip selects by device number, then the bus pins.
 SPI0_SELECT_PINS = (8, 7)
@@ -69,7 +68,7 @@ class EncoderConfig:
 
 
 @dataclass(frozen=True)
-class TreadmillConfig:
+class BeltEncoderConfig:
     """The AMT103 incremental encoder on the treadmill drum."""
 
     pin_a: int
@@ -197,7 +196,7 @@ class HardwareConfig:
 
     encoders: dict[str, EncoderConfig]
     """hip, knee → AMT203."""
-    treadmill: TreadmillConfig
+    treadmill: BeltEncoderConfig
     """The belt encoder."""
     power: PowerConfig
     """The power sensors."""
@@ -244,18 +243,18 @@ def parse_config(raw: Mapping[str, Any], where: str = "rig") -> HardwareConfig:
     power_group = _group(table, "power", where)
     sensors = _devices(power_group, MOTORS, power_where, scalars=("i2c_bus", "rate_hz"))
     power = PowerConfig(
-        sensors={m: _build(PowerSensorConfig, t, f"{power_where}.{m}") for m, t in sensors.items()},
-        i2c_bus=_value(power_group, "i2c_bus", int, power_where, PowerConfig.i2c_bus),
-        rate_hz=_value(power_group, "rate_hz", float, power_where, PowerConfig.rate_hz),
+        sensors={m: build(PowerSensorConfig, t, f"{power_where}.{m}") for m, t in sensors.items()},
+        **field_values(PowerConfig, {k: v for k, v in power_group.items() if k not in MOTORS},
+                       power_where, skip=("sensors",)),
     )
     power.check(power_where)
     encoders = _devices(_group(table, "encoders", where), ENCODERS, f"{where}.encoders")
     motors = _devices(_group(table, "motors", where), MOTORS, f"{where}.motors")
     config = HardwareConfig(
-        encoders={n: _build(EncoderConfig, t, f"{where}.encoders.{n}") for n, t in encoders.items()},
-        treadmill=_build(TreadmillConfig, _required(table, "treadmill", where), f"{where}.treadmill"),
+        encoders={n: build(EncoderConfig, t, f"{where}.encoders.{n}") for n, t in encoders.items()},
+        treadmill=build(BeltEncoderConfig, _required(table, "treadmill", where), f"{where}.treadmill"),
         power=power,
-        motors={m: _build(MotorConfig, t, f"{where}.motors.{m}") for m, t in motors.items()},
+        motors={m: build(MotorConfig, t, f"{where}.motors.{m}") for m, t in motors.items()},
     )
     _check_shared_resources(config, where)
     return config
@@ -342,45 +341,6 @@ def _devices(
     if missing:
         raise ConfigError(f"{where}.{missing[0]}: missing (the rig needs {', '.join(names)})")
     return {name: _table(group[name], f"{where}.{name}") for name in names}
-
-
-_T = typing.TypeVar("_T")
-
-
-def _build(cls: type[_T], table: Mapping[str, Any], where: str) -> _T:
-    """Construct the dataclass `cls` from `table`, field by field, then run its `check`."""
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    _no_unknown(table, set(fields), where)
-    kwargs: dict[str, Any] = {}
-    for name, field in fields.items():
-        if name in table:
-            kwargs[name] = _value(table, name, hints[name], where, None)
-        elif field.default is dataclasses.MISSING:
-            raise ConfigError(f"{where}.{name}: missing")
-    obj = cls(**kwargs)
-    obj.check(where)  # type: ignore[attr-defined]
-    return obj
-
-
-def _value(table: Mapping[str, Any], key: str, kind: Any, where: str, default: Any) -> Any:
-    """`table[key]` checked against `kind` (int, float, str or `X | None`), or `default`."""
-    if key not in table:
-        return default
-    value = table[key]
-    options = typing.get_args(kind) or (kind,)
-    if value is None and type(None) in options:
-        return None
-    if int in options and isinstance(value, int) and not isinstance(value, bool):
-        return value
-    if float in options and isinstance(value, int | float) and not isinstance(value, bool):
-        if not math.isfinite(value):
-            raise ConfigError(f"{where}.{key}: must be finite, got {value}")
-        return float(value)
-    if str in options and isinstance(value, str):
-        return value
-    wanted = " or ".join(t.__name__ for t in options if t is not type(None))
-    raise ConfigError(f"{where}.{key}: must be {wanted}, got {type(value).__name__} {value!r}")
 
 
 def _check_gpio(pin: int, key: str) -> None:

@@ -24,9 +24,10 @@ from protocol.columns import (
     FLAG_OVERCURRENT,
     FLAG_POWER_INVALID,
     FLAG_TREADMILL_INVALID,
+    MOTORS,
 )
 
-N_MOTORS = 3
+N_MOTORS = len(MOTORS)
 
 
 @dataclass(frozen=True)

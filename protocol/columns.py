@@ -52,19 +52,6 @@ FLAG_OVERCURRENT = 1 << 7  #: a motor exceeded its power limit on this tick
 #: went to, duty_* are NaN (the loop wrote no duty); it is the run's last row
 FLAG_FAULT = 1 << 8
 
-FLAG_NAMES: dict[int, str] = {
-    FLAG_HIP_INVALID: "hip_invalid",
-    FLAG_KNEE_INVALID: "knee_invalid",
-    FLAG_TREADMILL_INVALID: "treadmill_invalid",
-    FLAG_POWER_INVALID: "power_invalid",
-    FLAG_CLAMPED: "clamped",
-    FLAG_LATE: "late",
-    FLAG_OVERRUN: "overrun",
-    FLAG_OVERCURRENT: "overcurrent",
-    FLAG_FAULT: "fault",
-}
-
-
 def empty_rows(n: int) -> np.ndarray:
     """A zeroed structured array of `n` log rows."""
     return np.zeros(n, dtype=ROW_DTYPE)
@@ -73,17 +60,3 @@ def empty_rows(n: int) -> np.ndarray:
 def rows_to_columns(rows: np.ndarray) -> dict[str, np.ndarray]:
     """Split a structured row array into contiguous per-column arrays (the wire form)."""
     return {name: np.ascontiguousarray(rows[name]) for name in COLUMN_NAMES}
-
-
-def columns_to_rows(columns: dict[str, np.ndarray]) -> np.ndarray:
-    """Join per-column arrays back into a structured row array; raises ValueError on a mismatch."""
-    missing = [name for name in COLUMN_NAMES if name not in columns]
-    if missing:
-        raise ValueError(f"log is missing columns: {', '.join(missing)}")
-    lengths = {len(columns[name]) for name in COLUMN_NAMES}
-    if len(lengths) != 1:
-        raise ValueError(f"log columns have different lengths: {sorted(lengths)}")
-    rows = empty_rows(lengths.pop())
-    for name in COLUMN_NAMES:
-        rows[name] = columns[name]
-    return rows

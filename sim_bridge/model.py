@@ -29,10 +29,10 @@ import mujoco
 import numpy as np
 
 from pi_controller.errors import ConfigError
+from protocol.columns import MOTORS
 from sim_bridge.params import SimParams
 
 SCENES: tuple[str, ...] = ("treadmill", "air")
-MOTORS: tuple[str, ...] = ("m0", "m1", "m2")
 JOINTS: tuple[str, ...] = ("hip", "knee")
 
 #: Direction of each motor's torque at each joint (+1 anticlockwise, −1 clockwise, 0 not

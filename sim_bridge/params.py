@@ -16,10 +16,12 @@ view (Fig. 3, belt propelled to the left).
 from __future__ import annotations
 
 import math
+import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
+from pi_controller.config_tables import checked_value, field_values
 from pi_controller.errors import ConfigError
 from pi_controller.units import treadmill_mm_per_count
 
@@ -186,17 +188,9 @@ class SimParams:
     """Largest perturbation impulse a run may ask for, N·s."""
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.type == "str":
-                continue
-            if f.type == "int":
-                if not isinstance(value, int) or isinstance(value, bool):
-                    raise ConfigError(f"rig.{f.name}: must be an integer, got {value!r}")
-            elif not isinstance(value, int | float) or isinstance(value, bool):
-                raise ConfigError(f"rig.{f.name}: must be a number, got {value!r}")
-            if not math.isfinite(value):
-                raise ConfigError(f"rig.{f.name}: must be finite, got {value!r}")
+        hints = typing.get_type_hints(SimParams)
+        for f in fields(self):  # also when constructed directly, not only from a table
+            checked_value(getattr(self, f.name), hints[f.name], f"rig.{f.name}")
         self._check_choices()
         self._check_signs()
         self._check_ranges()
@@ -287,8 +281,4 @@ class SimParams:
     @classmethod
     def from_config(cls, overrides: Mapping[str, Any]) -> SimParams:
         """Defaults with `overrides` applied; an unknown key is a ConfigError naming it."""
-        known = {f.name for f in fields(cls)}
-        for key in overrides:
-            if key not in known:
-                raise ConfigError(f"rig.{key}: unknown sim rig parameter")
-        return cls(**dict(overrides))
+        return cls(**field_values(cls, overrides, "rig"))

@@ -9,13 +9,14 @@ from pathlib import Path
 
 import pytest
 
+from tests.cli_runs import run_cli
+
 NOWHERE = ["--pi", "tcp://127.0.0.1:9", "--insecure", "--timeout", "1"]
 
 
 def refused(tmp_path: Path, *args: str) -> str:
     session = tmp_path / "never"
-    out = subprocess.run([sys.executable, "-m", "host_learner.cli", *args, *NOWHERE,
-                          "--session", str(session)], capture_output=True, text=True, timeout=60)
+    out = run_cli("g2p", [*args, *NOWHERE, "--session", str(session)])
     assert out.returncode == 1, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("g2p: error: "), out.stderr

@@ -1,5 +1,6 @@
-"""Every mistake gets one clear line: a table of bad inputs to `g2p` and `g2p-pi`, each run in
-a real subprocess. Each must exit non-zero with exactly one line on stderr naming the culprit,
+"""Every mistake gets one clear line: a table of bad inputs to `g2p` and `g2p-pi`, each run
+through the CLI's `main` in this process (tests/cli_runs.py; one case of each CLI also as a
+real process). Each must exit non-zero with exactly one line on stderr naming the culprit,
 no traceback, and nothing created in the working directory. A new case is a line in a table."""
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 import pytest
 
 from protocol.keys import DAEMON_KEY, HOST_KEY, init_keys
+from tests.cli_runs import run_cli
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -117,11 +119,9 @@ def busy() -> Iterator[int]:
         yield sock.getsockname()[1]
 
 
-def run_cli(module: str, args: list[str], cwd: Path, files: Path,
-            busy: int) -> subprocess.CompletedProcess[str]:
-    words = [a.format(files=files, busy=busy) for a in args]
-    return subprocess.run([sys.executable, "-m", module, *words], cwd=cwd, capture_output=True,
-                          text=True, timeout=50)
+def run_case(prog: str, args: list[str], cwd: Path, files: Path,
+             busy: int) -> subprocess.CompletedProcess[str]:
+    return run_cli(prog, [a.format(files=files, busy=busy) for a in args], cwd)
 
 
 def assert_one_clear_line(result: subprocess.CompletedProcess[str], prog: str, needle: str,
@@ -138,16 +138,34 @@ def assert_one_clear_line(result: subprocess.CompletedProcess[str], prog: str, n
 @pytest.mark.parametrize("args,needle", [c[1:] for c in G2P_CASES], ids=[c[0] for c in G2P_CASES])
 def test_g2p_mistakes_get_one_clear_line(tmp_path: Path, files: Path, busy: int, args: list[str],
                                          needle: str) -> None:
-    result = run_cli("host_learner", args, tmp_path, files, busy)
+    result = run_case("g2p", args, tmp_path, files, busy)
     assert_one_clear_line(result, "g2p", needle, tmp_path)
+
+
+def serve_args(args: list[str]) -> list[str]:
+    serving = args[:1] not in (["keys"], ["selftest"], ["safe-off"])
+    return [*args, "--journal", "j"] if serving else args
 
 
 @pytest.mark.parametrize("args,needle", [c[1:] for c in PI_CASES], ids=[c[0] for c in PI_CASES])
 def test_g2p_pi_mistakes_get_one_clear_line(tmp_path: Path, files: Path, busy: int, args: list[str],
                                             needle: str) -> None:
-    serving = args[:1] not in (["keys"], ["selftest"], ["safe-off"])
-    result = run_cli("pi_controller", [*args, "--journal", "j"] if serving else args, tmp_path, files, busy)
+    result = run_case("g2p-pi", serve_args(args), tmp_path, files, busy)
     assert_one_clear_line(result, "g2p-pi", needle, tmp_path)
+
+
+@pytest.mark.parametrize("module,prog,args,needle", [
+    ("host_learner", "g2p", *next(c[1:] for c in G2P_CASES if c[0] == "unreachable")),
+    ("pi_controller", "g2p-pi", *next(c[1:] for c in PI_CASES if c[0] == "bind-in-use")),
+], ids=["g2p", "g2p-pi"])
+def test_a_real_process_exits_with_the_same_one_line(tmp_path: Path, files: Path, busy: int,
+                                                     module: str, prog: str, args: list[str],
+                                                     needle: str) -> None:
+    words = [a.format(files=files, busy=busy) for a in (serve_args(args) if prog == "g2p-pi" else args)]
+    result = subprocess.run([sys.executable, "-m", module, *words], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=50)
+    assert result.returncode == 1
+    assert_one_clear_line(result, prog, needle, tmp_path)
 
 
 def every_option(parser: argparse.ArgumentParser,

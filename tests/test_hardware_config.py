@@ -116,13 +116,13 @@ def test_name_is_optional_but_must_be_hardware() -> None:
         # keys and types
         ("treadmill.ppr_typo", 1, "rig.treadmill.ppr_typo: unknown key"),
         ("treadmill.ppr", None, "rig.treadmill.ppr: missing"),
-        ("treadmill.ppr", "48", "rig.treadmill.ppr: must be int, got str '48'"),
-        ("treadmill.ppr", 48.0, "rig.treadmill.ppr: must be int, got float"),
-        ("encoders.hip.direction", True, "rig.encoders.hip.direction: must be int, got bool"),
-        ("power.m0.shunt_ohms", "0.1", "rig.power.m0.shunt_ohms: must be float"),
+        ("treadmill.ppr", "48", "rig.treadmill.ppr: must be an integer, got str '48'"),
+        ("treadmill.ppr", 48.0, "rig.treadmill.ppr: must be an integer, got float"),
+        ("encoders.hip.direction", True, "rig.encoders.hip.direction: must be an integer, got bool"),
+        ("power.m0.shunt_ohms", "0.1", "rig.power.m0.shunt_ohms: must be a number"),
         ("motors.m0.frequency_hz", float("inf"), "rig.motors.m0.frequency_hz: must be finite"),
         ("motors.m1", "sysfs", "rig.motors.m1: must be a table, got str"),
-        ("power.i2c_bus", "1", "rig.power.i2c_bus: must be int"),
+        ("power.i2c_bus", "1", "rig.power.i2c_bus: must be an integer"),
         ("wheels", {}, "rig.wheels: unknown key"),
     ],
 )

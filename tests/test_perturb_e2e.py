@@ -16,6 +16,7 @@ from host_learner.air.perturb import analyse, load_angles, run_ids
 from host_learner.air.perturb_config import PerturbSettings
 from host_learner.local_daemon import KeySet, LocalDaemon
 from host_learner.session import Session
+from tests.cli_runs import run_cli
 from tests.test_poincare import struck_run
 
 NOWHERE = ["--pi", "tcp://127.0.0.1:9", "--insecure", "--timeout", "1"]
@@ -79,8 +80,7 @@ def test_a_small_perturbation_experiment_writes_figures_and_summary(tmp_path: Pa
 
 def refused(tmp_path: Path, *args: str) -> str:
     session = tmp_path / "never"
-    out = subprocess.run(g2p("perturb", *args, *NOWHERE, "--session", str(session)),
-                         capture_output=True, text=True, timeout=60)
+    out = run_cli("g2p", ["perturb", *args, *NOWHERE, "--session", str(session)])
     assert out.returncode == 1, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("g2p: error: "), out.stderr

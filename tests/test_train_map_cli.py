@@ -1,11 +1,10 @@
-"""`g2p train-map`, run as a real subprocess: reports, JSON, and one-line errors."""
+"""`g2p train-map` through its main: reports, JSON, and one-line errors."""
 
 from __future__ import annotations
 
 import json
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,19 +13,15 @@ import pytest
 from host_learner.inverse_map import InverseMap, MapConfig
 from host_learner.logfile import write_log_csv
 from protocol.columns import empty_rows, rows_to_columns
+from tests.cli_runs import run_cli
 
 REPO = Path(__file__).resolve().parents[1]
 RATE_HZ = 78.0
 
 
 def g2p(*args: str | Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "host_learner.cli", *map(str, args)],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    """`g2p ARGS` through its main in this process (tests/cli_runs.py), from the repository."""
+    return run_cli("g2p", args, REPO)
 
 
 def babble_like(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

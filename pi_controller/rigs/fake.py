@@ -14,11 +14,12 @@ import json
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
+from pi_controller.config_tables import build
 from pi_controller.errors import ConfigError, RunRefused
 from pi_controller.faults import FaultSpec, active_faults, parse_faults
 from pi_controller.rig import FeatureSpec, Rig, RigCapabilities, Sample
@@ -51,20 +52,9 @@ class FakeParams:
     power_per_activation_w: float = 6.0  #: extra power at full activation (scales with a²), W
     overcurrent_power_w: float = 40.0  #: power reported while an overcurrent fault is injected, W
 
-    @classmethod
-    def from_config(cls, config: Mapping[str, Any]) -> FakeParams:
-        known = {f.name for f in fields(cls)}
-        values: dict[str, float] = {}
-        for key, value in config.items():
-            if key not in known:
-                raise ConfigError(f"rig.{key}: unknown fake rig parameter")
-            if not isinstance(value, int | float) or not math.isfinite(value):
-                raise ConfigError(f"rig.{key}: must be a finite number, got {value!r}")
-            values[key] = float(value)
-        params = cls(**values)
-        if params.time_constant_s <= 0:
-            raise ConfigError("rig.time_constant_s: must be positive")
-        return params
+    def check(self, where: str) -> None:
+        if self.time_constant_s <= 0:
+            raise ConfigError(f"{where}.time_constant_s: must be positive")
 
 
 class FakeRig(Rig):
@@ -103,7 +93,7 @@ class FakeRig(Rig):
         outputs_file = config.pop("outputs_file", None)
         if outputs_file is not None and not isinstance(outputs_file, str):
             raise ConfigError(f"rig.outputs_file: must be a path string, got {outputs_file!r}")
-        return cls(FakeParams.from_config(config), faults, seed, outputs_file)
+        return cls(build(FakeParams, config, "rig"), faults, seed, outputs_file)
 
     # -- Rig interface -----------------------------------------------------------------
 

@@ -26,11 +26,11 @@ from pi_controller.errors import DeviceError, RigFault
 from pi_controller.hardware_config import (
     ENCODERS,
     MOTORS,
+    BeltEncoderConfig,
     EncoderConfig,
     HardwareConfig,
     MotorConfig,
     PowerSensorConfig,
-    TreadmillConfig,
     parse_config,
 )
 from pi_controller.rig import N_MOTORS, Rig, RigCapabilities, Sample
@@ -88,7 +88,7 @@ def open_encoder(name: str, cfg: EncoderConfig, pin_factory: Any) -> AMT203:
     )
 
 
-def open_treadmill(cfg: TreadmillConfig, pin_factory: Any) -> TreadmillCounter:
+def open_treadmill(cfg: BeltEncoderConfig, pin_factory: Any) -> TreadmillCounter:
     """The treadmill's quadrature counter."""
     return TreadmillCounter(
         cfg.pin_a,
