@@ -1,58 +1,137 @@
-"""Benchmark: the full-size treadmill sweep of docs/results.md (15 runs, 5-minute babbling,
-the default settings), its wall time per run and for the sweep — information, no floor.
+"""Benchmark: sweeps on a local process pool.
 
-It took about ten minutes on the shared 2-core development machine, so it runs only when asked:
-`G2P_BENCH_SWEEP=1 python -m bench sweep` (or `make bench` with the variable set);
-otherwise the row says it was skipped. Seeds 101–115 and a local pool sized to the cores,
-as docs/results.md; the sweep folder lives in a temporary directory.
+(a) Speed-up from 1 to 2 workers: the same small sweep (SMALL_RUNS short sessions, seeds
+    SEED…, each against its own simulated daemon) run by `g2p sweep treadmill` with
+    `--workers 1` and with `--workers 2`, one after the other in this run; the figure is
+    the ratio of the sweeps' own wall times (`sweep_wall_s`: from the pool's start to the
+    last run's end). Floor: ≥ 1.7×. The load average before and after is in the row:
+    other processes on the cores lower it.
+(b) One session's cost, split from its events and summary (the 1-worker sweep's first
+    run): babbling (the babble run), training (the babble-only map and every refinement),
+    attempts (their runs), the rest of the session (fetching logs, writing files,
+    deciding); and beside it the start of a simulated daemon, which every session of a
+    sweep pays once.
+(c) The full-size sweep of docs/results.md (15 runs, 5-minute babbling, the default
+    settings): about ten minutes on the shared 2-core development machine, so it runs only
+    when asked (`G2P_BENCH_SWEEP=1 python -m bench sweep`); otherwise the row says it was
+    skipped. Information, no floor.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from bench.common import REPO, row
+from host_learner.local_daemon import KeySet, LocalDaemon
 
 BENCH = "sweep"
 ENABLE = "G2P_BENCH_SWEEP"
 RUNS, SEED = 15, 101
+SMALL_RUNS = 4
+#: Settings of the small sweep's sessions: a minute of babbling and a short search.
+SMALL_SETTINGS = ("--babble-s", "60", "--max-explore", "8", "--exploit", "2")
+MIN_SPEEDUP = 1.7
 TIMEOUT_S = 4 * 3600.0
 
 
-def sweep_command(out: Path) -> list[str]:
+def sweep_command(out: Path, runs: int, extra: Sequence[str] = ()) -> list[str]:
     script = Path(sys.executable).parent / "g2p"
     head = [str(script)] if script.exists() else [
         sys.executable, "-c", "from host_learner.cli import main; raise SystemExit(main())"]
-    return [*head, "sweep", "treadmill", "--runs", str(RUNS), "--seed", str(SEED), "--out", str(out),
-            "--quiet", "--json", "--no-run-reports"]
+    return [*head, "sweep", "treadmill", "--runs", str(runs), "--seed", str(SEED), "--out", str(out),
+            "--quiet", "--json", "--no-run-reports", *extra]
 
 
-def run() -> list[dict[str, Any]]:
-    """One row: the sweep's wall time, with the per-run wall times and headline numbers."""
+def run_sweep(out: Path, runs: int, extra: Sequence[str] = ()) -> tuple[float, dict[str, Any]]:
+    """Wall time (s) of the whole command, and its --json numbers."""
+    start = time.perf_counter()
+    proc = subprocess.run(sweep_command(out, runs, extra), cwd=REPO, capture_output=True,
+                          text=True, timeout=TIMEOUT_S)
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise RuntimeError(f"g2p sweep exited {proc.returncode}: {proc.stderr.strip()[-300:]}")
+    return wall, json.loads(proc.stdout)["numbers"]
+
+
+def session_cost(session: Path, wall_s: float) -> dict[str, float]:
+    """The parts of one session's wall time `wall_s`, s, from its events.jsonl."""
+    events = [json.loads(line) for line in (session / "events.jsonl").read_text().splitlines()]
+    babble = sum(e["run_s"] for e in events if e["kind"] == "babble_run")
+    training = (sum(e["wall_s"] for e in events if e["kind"] == "babble_map")
+                + sum(e.get("refine_s", 0.0) for e in events if e["kind"] == "attempt"))
+    attempts = sum(e["run_s"] for e in events if e["kind"] == "attempt")
+    return {"babble_s": babble, "training_s": training, "attempts_s": attempts,
+            "rest_s": wall_s - babble - training - attempts,
+            "attempt_count": sum(1 for e in events if e["kind"] == "attempt")}
+
+
+def daemon_start_times(tmp: Path, repeats: int = 3) -> list[float]:
+    """Wall times (s) from launching a simulated daemon to its ready file."""
+    keys = KeySet.create(tmp / "keys")
+    times = []
+    for i in range(repeats):
+        start = time.perf_counter()
+        with LocalDaemon.start(tmp / f"daemon-{i}", keys, rig="sim"):
+            times.append(time.perf_counter() - start)
+    return times
+
+
+def small_sweep_rows() -> list[dict[str, Any]]:
+    load_before = os.getloadavg()
+    with tempfile.TemporaryDirectory(prefix="bench-sweep-") as name:
+        tmp = Path(name)
+        walls, numbers = {}, {}
+        for workers in (1, 2):
+            walls[workers], numbers[workers] = run_sweep(
+                tmp / f"w{workers}", SMALL_RUNS, [*SMALL_SETTINGS, "--workers", str(workers)])
+        first = numbers[1]["per_run"][0]
+        cost = session_cost(tmp / "w1" / "runs" / first["session"], float(first["wall_s"]))
+        daemon = daemon_start_times(tmp)
+    sweep_s = {w: float(numbers[w]["sweep_wall_s"]) for w in (1, 2)}
+    speedup = sweep_s[1] / sweep_s[2]
+    same = [r["best_reward_mm"] for r in numbers[1]["per_run"]] == \
+        [r["best_reward_mm"] for r in numbers[2]["per_run"]]
+    return [
+        row(BENCH, f"sweep_{SMALL_RUNS}_runs_1_worker", [sweep_s[1]], command_wall_s=walls[1]),
+        row(BENCH, f"sweep_{SMALL_RUNS}_runs_2_workers", [sweep_s[2]], command_wall_s=walls[2],
+            speedup_vs_peer=round(speedup, 2), same_results=same,
+            load_before=[round(x, 2) for x in load_before],
+            load_after=[round(x, 2) for x in os.getloadavg()],
+            floor_met=speedup >= MIN_SPEEDUP,
+            floor=f"2 workers ≥ {MIN_SPEEDUP}× faster than 1 on the same {SMALL_RUNS} sessions"),
+        row(BENCH, "one_session_cost", [float(first["wall_s"])],
+            **{k: round(v, 3) for k, v in cost.items()},
+            sweep_s_per_session_1_worker=round(sweep_s[1] / SMALL_RUNS, 3)),
+        row(BENCH, "sim_daemon_start", daemon, per_session="paid once by every session of a sweep"),
+    ]
+
+
+def full_sweep_rows() -> list[dict[str, Any]]:
     if os.environ.get(ENABLE) != "1":
         print(f"[bench] sweep skipped: set {ENABLE}=1 to run the {RUNS}-run sweep", file=sys.stderr)
         return [{"bench": BENCH, "case": f"sweep_{RUNS}_runs", "median_s": None, "min_s": None,
                  "max_s": None, "n": 0, "skipped": f"set {ENABLE}=1 to run it (about 10 minutes on 2 cores)"}]
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as name:
-        out = Path(name) / "sweep"
-        start = time.perf_counter()
-        proc = subprocess.run(sweep_command(out), cwd=REPO, capture_output=True, text=True,
-                              timeout=TIMEOUT_S)
-        wall = time.perf_counter() - start
-        if proc.returncode != 0:
-            raise RuntimeError(f"g2p sweep exited {proc.returncode}: {proc.stderr.strip()[-300:]}")
-        numbers = json.loads(proc.stdout)["numbers"]
+        wall, numbers = run_sweep(Path(name) / "sweep", RUNS)
     runs = [float(r["wall_s"]) for r in numbers["per_run"]]
     return [row(BENCH, f"sweep_{RUNS}_runs", [wall], per_run_median_s=numbers["median_run_wall_s"],
-                per_run_max_s=max(runs), crossed=numbers["crossed"],
-                median_final_best_mm=numbers["median_final_best_mm"], workers=os.cpu_count())]
+                per_run_max_s=max(runs), per_run_spread_s=round(statistics.pstdev(runs), 2),
+                crossed=numbers["crossed"], median_final_best_mm=numbers["median_final_best_mm"],
+                workers=os.cpu_count())]
+
+
+def run() -> list[dict[str, Any]]:
+    """1 vs 2 workers, one session's cost, a daemon's start; then the full sweep if asked."""
+    return small_sweep_rows() + full_sweep_rows()
 
 
 if __name__ == "__main__":

@@ -13,7 +13,9 @@ sweep folder refuses other settings, naming the keys that differ.
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -128,13 +130,42 @@ Worker = Callable[[RunSpec], dict[str, Any]]
 Outcome = tuple[RunSpec, dict[str, Any] | None, str | None]  #: spec, summary or None, error or None
 
 
+#: Environment variables that size the thread pools of the numerical libraries (OpenMP,
+#: which torch uses too, OpenBLAS, MKL), read when each library is first imported.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def thread_budget(workers: int) -> int:
+    """Threads each of `workers` local processes may use: the cores shared out, at least 1
+    (two workers each running torch on every core would fight over the same cores)."""
+    return max(1, (os.cpu_count() or 1) // workers)
+
+
+@contextmanager
+def thread_limits(threads: int) -> Iterator[None]:
+    """Within the block, processes started from here (the pool's workers, and the simulated
+    daemon each worker starts) let each numerical library use at most `threads` threads;
+    the variables are put back afterwards."""
+    saved = {name: os.environ.get(name) for name in THREAD_VARIABLES}
+    os.environ.update({name: str(threads) for name in THREAD_VARIABLES})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
 def run_local(specs: list[RunSpec], worker: Worker, workers: int) -> Iterator[Outcome]:
     """Run `specs` in a local process pool of `workers` processes, yielding as runs end."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+    with thread_limits(thread_budget(workers)), \
+            ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         futures = {pool.submit(worker, spec): spec for spec in specs}
         try:
             for future in as_completed(futures):

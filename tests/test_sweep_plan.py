@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -11,7 +12,18 @@ import pytest
 
 from host_learner.commands.sweep import rig_overrides
 from host_learner.errors import LearnerError
-from host_learner.sweep import SweepError, SweepPlan, create_sweep, differing_keys, flatten, open_sweep
+from host_learner.sweep import (
+    THREAD_VARIABLES,
+    RunSpec,
+    SweepError,
+    SweepPlan,
+    create_sweep,
+    differing_keys,
+    flatten,
+    open_sweep,
+    run_local,
+    thread_budget,
+)
 from host_learner.treadmill_config import TreadmillConfig
 
 
@@ -92,3 +104,26 @@ def test_an_unknown_option_is_named_and_nothing_is_created(tmp_path: Path) -> No
               "--frobnicate")
     assert out.returncode == 2 and "--frobnicate" in out.stderr
     assert not (tmp_path / "sw").exists()
+
+
+def thread_settings(spec: RunSpec) -> dict[str, object]:
+    """A pool worker's view of its thread limits (a module-level function: spawn pickles it)."""
+    import torch
+
+    return {"env": {name: os.environ.get(name) for name in THREAD_VARIABLES},
+            "torch": torch.get_num_threads()}
+
+
+def test_two_pool_workers_on_two_cores_get_one_thread_each(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("os.cpu_count", lambda: 2)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    specs = [RunSpec(0, 1, "/nonexistent", {}, {})]
+    [(_, seen, error)] = list(run_local(specs, thread_settings, 2))
+    assert error is None
+    assert seen == {"env": dict.fromkeys(THREAD_VARIABLES, "1"), "torch": 1}
+    assert "OMP_NUM_THREADS" not in os.environ  # the parent's are put back
+
+
+def test_thread_budget_is_at_least_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("os.cpu_count", lambda: 2)
+    assert [thread_budget(w) for w in (1, 2, 3, 8)] == [2, 1, 1, 1]
