@@ -26,15 +26,24 @@ from protocol.limits import check_run_fits
 class RunLimits:
     """What a run may ask for."""
 
-    rate_hz: float = 78.0  #: default loop rate, Hz
-    min_rate_hz: float = 10.0  #: lowest rate a run may request, Hz
-    max_rate_hz: float = 200.0  #: highest rate a run may request, Hz
-    activation_min: float = 0.15  #: clamp floor (idle tension: tendons never go slack)
-    activation_max: float = 1.0  #: clamp ceiling
-    max_run_s: float = 600.0  #: longest run at the default rate, s (10 minutes)
-    settle_s: float = 0.0  #: idle-tension settle before each sequence, s
-    idle_timeout_s: float = 30.0  #: outputs go off this long after the last run, s
-    late_tolerance_ms: float = 2.0  #: a tick starting later than this is flagged late, ms
+    rate_hz: float = 78.0
+    """Default loop rate, Hz."""
+    min_rate_hz: float = 10.0
+    """Lowest rate a run may request, Hz."""
+    max_rate_hz: float = 200.0
+    """Highest rate a run may request, Hz."""
+    activation_min: float = 0.15
+    """Clamp floor (idle tension: tendons never go slack)."""
+    activation_max: float = 1.0
+    """Clamp ceiling."""
+    max_run_s: float = 600.0
+    """Longest run at the default rate, s (10 minutes)."""
+    settle_s: float = 0.0
+    """Idle-tension settle before each sequence, s."""
+    idle_timeout_s: float = 30.0
+    """Outputs go off this long after the last run, s."""
+    late_tolerance_ms: float = 2.0
+    """A tick starting later than this is flagged late, ms."""
 
     @property
     def max_ticks(self) -> int:
@@ -45,24 +54,42 @@ class RunLimits:
 class DaemonConfig:
     """Everything `g2p-pi serve` needs."""
 
-    bind: str = "tcp://127.0.0.1:5555"  #: command ROUTER endpoint
-    telemetry_bind: str | None = None  #: telemetry PUB endpoint; None = same host, port + 1 (or a free port)
-    journal: Path = Path("journal")  #: journal directory
-    keys: Path | None = None  #: daemon key directory (daemon.key_secret + authorized/)
-    insecure: bool = False  #: allow a non-loopback bind without CURVE
-    clock: str = "real"  #: "real" or "virtual"
-    ready_file: Path | None = None  #: where to write the bound endpoints once serving
-    seed: int = 0  #: seed of the rig's noise
-    telemetry_decimation: int = 4  #: publish every Nth tick (78 Hz / 4 ≈ 20 Hz)
-    realtime: bool = True  #: try SCHED_FIFO and gc-off during runs
-    cpu: int | None = None  #: pin the loop thread to this CPU
-    retention_days: float | None = None  #: delete fetched runs older than this
-    retention_mb: float | None = None  #: delete oldest fetched runs beyond this total size
+    bind: str = "tcp://127.0.0.1:5555"
+    """Command ROUTER endpoint."""
+    telemetry_bind: str | None = None
+    """Telemetry PUB endpoint; None = same host, port + 1 (or a free port)."""
+    journal: Path = Path("journal")
+    """Journal directory."""
+    keys: Path | None = None
+    """Daemon key directory (daemon.key_secret + authorized/)."""
+    insecure: bool = False
+    """Allow a non-loopback bind without CURVE."""
+    clock: str = "real"
+    """The clock: "real" (wall time) or "virtual" (jumps; a simulated rig only)."""
+    ready_file: Path | None = None
+    """Where to write the bound endpoints once serving."""
+    seed: int = 0
+    """Seed of the rig's noise."""
+    telemetry_decimation: int = 4
+    """Publish every Nth tick (78 Hz / 4 ≈ 20 Hz)."""
+    realtime: bool = True
+    """Try SCHED_FIFO and gc-off during runs."""
+    cpu: int | None = None
+    """Pin the loop thread to this CPU."""
+    retention_days: float | None = None
+    """Delete fetched runs older than this, days."""
+    retention_mb: float | None = None
+    """Delete the oldest fetched runs beyond this total size, MB."""
     run: RunLimits = field(default_factory=RunLimits)
+    """The [run] table."""
     safety: SafetyLimits = field(default_factory=SafetyLimits)
+    """The [safety] table."""
     rig_name: str = "fake"
-    rig: dict[str, Any] = field(default_factory=dict)  #: the rig's own config table
-    config_path: Path | None = None  #: the TOML file read (g2p calibrate writes it); None: none
+    """The rig: [rig] name or --rig (load_config refuses to leave it unset)."""
+    rig: dict[str, Any] = field(default_factory=dict)
+    """The rig's own config table."""
+    config_path: Path | None = None
+    """The TOML file read (g2p calibrate writes it); None: none."""
 
 
 #: DaemonConfig fields that are not keys of the [daemon] table.

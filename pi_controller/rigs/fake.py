@@ -40,17 +40,28 @@ MOMENT_ARM_SIGNS = np.array([[-1.0, 1.0, -1.0], [1.0, 0.0, -1.0]])
 class FakeParams:
     """Parameters of the fake plant (all may be overridden from the `[rig]` table)."""
 
-    gain_deg: float = 60.0  #: joint deflection per unit of net normalised tendon torque, degrees
-    time_constant_s: float = 0.08  #: first-order response time of the joints, s
-    hip_rest_deg: float = 0.0  #: hip angle with balanced tendons, degrees
-    knee_rest_deg: float = 10.0  #: knee angle with balanced tendons, degrees
-    thigh_mm: float = 200.0  #: hip-to-knee length, mm
-    shank_mm: float = 200.0  #: knee-to-foot length, mm
-    belt_depth_mm: float = 395.0  #: the foot drives the belt when this far below the hip, mm
-    noise_deg: float = 0.05  #: standard deviation of the angle noise before quantisation, degrees
-    idle_power_w: float = 0.4  #: electrical power of a motor at zero activation, W
-    power_per_activation_w: float = 6.0  #: extra power at full activation (scales with a²), W
-    overcurrent_power_w: float = 40.0  #: power reported while an overcurrent fault is injected, W
+    gain_deg: float = 60.0
+    """Joint deflection per unit of net normalised tendon torque, degrees."""
+    time_constant_s: float = 0.08
+    """First-order response time of the joints, s."""
+    hip_rest_deg: float = 0.0
+    """Hip angle with balanced tendons, degrees."""
+    knee_rest_deg: float = 10.0
+    """Knee angle with balanced tendons, degrees."""
+    thigh_mm: float = 200.0
+    """Hip-to-knee length, mm."""
+    shank_mm: float = 200.0
+    """Knee-to-foot length, mm."""
+    belt_depth_mm: float = 395.0
+    """The foot drives the belt when this far below the hip, mm."""
+    noise_deg: float = 0.05
+    """Standard deviation of the angle noise before quantisation, degrees."""
+    idle_power_w: float = 0.4
+    """Electrical power of a motor at zero activation, W."""
+    power_per_activation_w: float = 6.0
+    """Extra power at full activation (scales with a²), W."""
+    overcurrent_power_w: float = 40.0
+    """Power reported while an overcurrent fault is injected, W."""
 
     def check(self, where: str) -> None:
         if self.time_constant_s <= 0:
