@@ -36,7 +36,7 @@ bench: setup ## run every benchmark, print a table, write bench/results.json
 	$(BIN)/python -m bench
 
 lint: setup ## ruff + mypy
-	$(BIN)/ruff check protocol pi_controller sim_bridge host_learner tests bench deploy
+	$(BIN)/ruff check protocol pi_controller sim_bridge host_learner tests bench deploy tools
 	$(BIN)/mypy
 
 # make deploy PI=user@host [PI_PORT=22] [CONFIG=rig.toml] [PREFIX=/opt/g2p] [FORCE_CONFIG=1]

@@ -96,8 +96,14 @@ def pip_index_flags(python: Path) -> list[str]:
     """uv flags carrying pip's own index configuration (files and PIP_* variables)."""
     done = subprocess.run([str(python), "-m", "pip", "config", "list"],
                           capture_output=True, text=True)
+    return uv_flags(done.stdout)
+
+
+def uv_flags(pip_config: str) -> list[str]:
+    """The uv flags of the lines of `pip config list` (`scope.setting='value'`; a value may
+    hold several space-separated items)."""
     flags: list[str] = []
-    for line in done.stdout.splitlines():
+    for line in pip_config.splitlines():
         key, _, value = line.partition("=")
         setting = key.rpartition(".")[2]
         if setting in PIP_TO_UV:
