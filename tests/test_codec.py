@@ -387,3 +387,16 @@ def test_a_map_key_given_twice_is_refused() -> None:
         codec.decode(twice)
     assert info.value.code == ErrorCode.BAD_MESSAGE and "'a'" in info.value.message
     assert codec.decode(b"\x82\xa1a\x01\xa1b\x02") == {"a": 1, "b": 2}
+
+
+def test_the_daemon_checks_decoded_activations_without_writing_into_them() -> None:
+    """start_run's activations arrive read-only; the daemon's check returns its own
+    writable float64 copy. The end-to-end tests run every other receiving path."""
+    from pi_controller.safety import validate_activations
+
+    sent = np.full((10, 3), 0.5)
+    received = codec.decode(codec.encode({"activations": sent}))["activations"]
+    assert not received.flags.writeable
+    checked = validate_activations(received, max_ticks=100)
+    assert checked.flags.writeable and checked.dtype == np.float64
+    assert not np.shares_memory(checked, received)
