@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -109,21 +108,11 @@ def cmd_keys_allow(args: argparse.Namespace) -> int:
     return 0
 
 
-def _rig_table(path: Path) -> dict:
-    try:
-        return dict(tomllib.loads(path.read_text()).get("rig", {}))
-    except FileNotFoundError:
-        raise RigError(f"--config: {path} does not exist") from None
-    except IsADirectoryError:
-        raise RigError(f"--config: {path} is a directory; give the TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RigError(f"--config: {path} is not valid TOML: {exc}") from None
-
-
 def cmd_selftest(args: argparse.Namespace) -> int:
+    from pi_controller.config_tables import read_toml
     from pi_controller.selftest import run_selftest
 
-    return run_selftest(_rig_table(args.config), reads=args.reads)
+    return run_selftest(dict(read_toml(args.config).get("rig", {})), reads=args.reads)
 
 
 def cmd_safe_off(args: argparse.Namespace) -> int:

@@ -11,12 +11,11 @@ docs/daemon.md, a hardware rig's file in deploy/rig.example.toml):
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pi_controller.config_tables import build, field_values
+from pi_controller.config_tables import build, field_values, read_toml
 from pi_controller.errors import ConfigError
 from pi_controller.safety import SafetyLimits
 from protocol.limits import check_run_fits
@@ -108,16 +107,7 @@ def _check_daemon_ranges(daemon: dict[str, Any]) -> None:
 
 def load_config(path: Path | None, overrides: dict[str, Any]) -> DaemonConfig:
     """Read the TOML file (if any), then apply command-line overrides (non-None values)."""
-    data: dict[str, Any] = {}
-    if path is not None:
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"--config: {path} does not exist") from None
-        except IsADirectoryError:
-            raise ConfigError(f"--config: {path} is a directory; give the TOML file") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"--config: {path} is not valid TOML: {exc}") from None
+    data = read_toml(path) if path is not None else {}
     unknown = set(data) - {"daemon", "run", "safety", "rig"}
     if unknown:
         raise ConfigError(f"{sorted(unknown)[0]}: unknown section")

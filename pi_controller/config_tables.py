@@ -15,13 +15,15 @@ Every config reader of the daemon uses it: the `[daemon]`, `[run]` and `[safety]
 A key that is not a field is `WHERE.KEY: unknown key (known: …)`; a field without a
 default that is absent is `WHERE.KEY: missing`; a value of the wrong kind is
 `WHERE.KEY: must be …, got …`. All are `ConfigError`. `build` then runs the dataclass's
-own `check(where)`, if it has one, for the rules between fields.
+own `check(where)`, if it has one, for the rules between fields. `read_toml` reads a
+config file, the same way for every command that takes one.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 import typing
 from collections.abc import Collection, Mapping
 from pathlib import Path
@@ -30,6 +32,23 @@ from typing import Any
 from pi_controller.errors import ConfigError
 
 _T = typing.TypeVar("_T")
+
+
+def read_toml(path: Path, option: str = "--config") -> dict[str, Any]:
+    """The TOML document at `path`, which the user gave as `option`; a missing file, a
+    directory or invalid TOML is a ConfigError naming both."""
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{option}: {path} does not exist") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{option}: {path} is a directory; give the TOML file") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{option}: {path} is not text (TOML is UTF-8)") from None
+    except OSError as exc:
+        raise ConfigError(f"{option}: cannot read {path} ({exc.strerror or exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{option}: {path} is not valid TOML: {exc}") from None
 
 
 def field_values(cls: type, table: Mapping[str, Any], where: str, *,

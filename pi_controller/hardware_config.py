@@ -15,13 +15,12 @@ Every validation error is a `ConfigError` whose message starts with the key path
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pi_controller.config_tables import build, field_values
+from pi_controller.config_tables import build, field_values, read_toml
 from pi_controller.drivers.pwm import BACKENDS, HARDWARE_PWM_PINS
 from pi_controller.errors import ConfigError
 from protocol.columns import MOTORS
@@ -218,15 +217,9 @@ class HardwareConfig:
         }
 
 
-def load_config(path: str | Path) -> HardwareConfig:
+def load_hardware_config(path: Path) -> HardwareConfig:
     """Read the `[rig]` table of the TOML file at `path`."""
-    try:
-        with open(path, "rb") as f:
-            document = tomllib.load(f)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the config ({exc.strerror or exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
+    document = read_toml(path)
     if "rig" not in document:
         raise ConfigError(f"{path}: rig: missing (the devices live in the [rig] table)")
     return parse_config(document["rig"])

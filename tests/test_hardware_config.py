@@ -15,7 +15,7 @@ from pi_controller.hardware_config import (
     EncoderConfig,
     HardwareConfig,
     MotorConfig,
-    load_config,
+    load_hardware_config,
     parse_config,
 )
 
@@ -43,7 +43,7 @@ def edited(path: str, value: Any) -> dict[str, Any]:
 
 
 def test_example_is_the_paper_rig() -> None:
-    cfg = load_config(EXAMPLE)
+    cfg = load_hardware_config(EXAMPLE)
     assert isinstance(cfg, HardwareConfig)
     assert cfg.encoders["hip"] == EncoderConfig(spi_device=0)
     assert cfg.encoders["knee"].spi_device == 1
@@ -58,14 +58,14 @@ def test_example_is_the_paper_rig() -> None:
 
 
 def test_to_dict_round_trips_as_plain_data() -> None:
-    cfg = load_config(EXAMPLE)
+    cfg = load_hardware_config(EXAMPLE)
     plain = cfg.to_dict()
     assert parse_config(plain) == cfg
     assert "name" not in plain and plain["power"]["m2"]["address"] == 0x44
 
 
 def test_name_is_optional_but_must_be_hardware() -> None:
-    assert parse_config(edited("name", None)) == load_config(EXAMPLE)
+    assert parse_config(edited("name", None)) == load_hardware_config(EXAMPLE)
     with pytest.raises(ConfigError, match=r"^rig\.name: .*'fake'"):
         parse_config(edited("name", "fake"))
 
@@ -141,14 +141,14 @@ def test_a_device_declared_twice_in_toml(tmp_path: Path) -> None:
     text = EXAMPLE.read_text() + '\n[rig.motors.m0]\nbackend = "gpiozero"\npin = 21\n'
     path = tmp_path / "rig.toml"
     path.write_text(text)
-    with pytest.raises(ConfigError, match=r"rig\.toml: invalid TOML: .*motors.*m0"):
-        load_config(path)
+    with pytest.raises(ConfigError, match=r"rig\.toml is not valid TOML: .*motors.*m0"):
+        load_hardware_config(path)
 
 
 def test_a_file_without_rig_table_or_at_all(tmp_path: Path) -> None:
     empty = tmp_path / "empty.toml"
     empty.write_text("[daemon]\n")
     with pytest.raises(ConfigError, match="rig: missing"):
-        load_config(empty)
-    with pytest.raises(ConfigError, match="cannot read"):
-        load_config(tmp_path / "absent.toml")
+        load_hardware_config(empty)
+    with pytest.raises(ConfigError, match="absent.toml does not exist"):
+        load_hardware_config(tmp_path / "absent.toml")
