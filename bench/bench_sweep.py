@@ -8,8 +8,8 @@
     other processes on the cores lower it.
 (b) One session's cost, split from its events and summary (the 1-worker sweep's first
     run): babbling (the babble run), training (the babble-only map and every refinement),
-    attempts (their runs), the rest of the session (fetching logs, writing files,
-    deciding); and beside it the start of a simulated daemon, which every session of a
+    attempts (their runs), and I/O and the rest (fetching logs, writing the session's
+    files, deciding: the session's wall time less the other three); and beside it the start of a simulated daemon, which every session of a
     sweep pays once.
 (c) The full-size sweep of docs/results.md (15 runs, 5-minute babbling, the default
     settings): about ten minutes on the shared 2-core development machine, so it runs only
@@ -70,7 +70,7 @@ def session_cost(session: Path, wall_s: float) -> dict[str, float]:
                 + sum(e.get("refine_s", 0.0) for e in events if e["kind"] == "attempt"))
     attempts = sum(e["run_s"] for e in events if e["kind"] == "attempt")
     return {"babble_s": babble, "training_s": training, "attempts_s": attempts,
-            "rest_s": wall_s - babble - training - attempts,
+            "io_and_other_s": wall_s - babble - training - attempts,
             "attempt_count": sum(1 for e in events if e["kind"] == "attempt")}
 
 
