@@ -9,8 +9,8 @@
 (b) One session's cost, split from its events and summary (the 1-worker sweep's first
     run): babbling (the babble run), training (the babble-only map and every refinement),
     attempts (their runs), and I/O and the rest (fetching logs, writing the session's
-    files, deciding: the session's wall time less the other three); and beside it the start of a simulated daemon, which every session of a
-    sweep pays once.
+    files, deciding: the session's wall time less the other three); and beside it the
+    start of a simulated daemon, which every session of a sweep pays once.
 (c) The full-size sweep of docs/results.md (15 runs, 5-minute babbling, the default
     settings): about ten minutes on the shared 2-core development machine, so it runs only
     when asked (`G2P_BENCH_SWEEP=1 python -m bench sweep`); otherwise the row says it was
