@@ -193,30 +193,32 @@ def test_version_and_python_dash_m(module: str, prog: str) -> None:
     assert out.returncode == 0 and out.stdout.startswith(f"{prog} 0.") and "wire protocol 1" in out.stdout
 
 
-def test_no_help_imports_scipy_torch_matplotlib_or_mujoco() -> None:
-    """`g2p --help`, `g2p-pi --help` and every `g2p COMMAND --help`, in one fresh interpreter."""
+def modules_after_help(runs: str, wanted: str) -> str:
+    """In a fresh interpreter, `--help` to each (main, words) of the expression `runs`
+    (`main` is g2p's, `pi_main` g2p-pi's), then the sorted module names for which the
+    expression `wanted` (over a module name `m`) holds, as printed."""
     probe = ("import sys, contextlib, io\n"
              "from host_learner.cli import COMMANDS, main\n"
              "from pi_controller.cli import main as pi_main\n"
-             "for run, words in [(main, []), (pi_main, []), *((main, [c.name]) for c in COMMANDS)]:\n"
+             f"for run, words in {runs}:\n"
              "    with contextlib.redirect_stdout(io.StringIO()):\n"
              "        try: run([*words, '--help'])\n"
              "        except SystemExit: pass\n"
-             "print(sorted({'scipy', 'torch', 'matplotlib', 'mujoco'} & set(sys.modules)))")
+             f"print(sorted(m for m in sys.modules if {wanted}))")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
-    assert out.stdout.strip() == "[]", out.stderr
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def test_no_help_imports_scipy_torch_matplotlib_or_mujoco() -> None:
+    """`g2p --help`, `g2p-pi --help` and every `g2p COMMAND --help`."""
+    runs = "[(main, []), (pi_main, []), *((main, [c.name]) for c in COMMANDS)]"
+    assert modules_after_help(runs, "m in ('scipy', 'torch', 'matplotlib', 'mujoco')") == "[]"
 
 
 def test_top_level_help_imports_no_command_module() -> None:
-    probe = ("import sys, contextlib, io\n"
-             "from host_learner.cli import main\n"
-             "with contextlib.redirect_stdout(io.StringIO()):\n"
-             "    try: main(['--help'])\n"
-             "    except SystemExit: pass\n"
-             "print(sorted(m for m in sys.modules if m.startswith('host_learner.commands.')\n"
-             "             or m.split('.')[0] in ('numpy', 'zmq')))")
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
-    assert out.stdout.strip() == "[]", out.stderr
+    wanted = "m.startswith('host_learner.commands.') or m.split('.')[0] in ('numpy', 'zmq')"
+    assert modules_after_help("[(main, []), (pi_main, [])]", wanted) == "[]"
 
 
 def test_the_command_table_is_what_the_modules_register() -> None:
