@@ -12,7 +12,7 @@ SETUP  := $(PYTHON) tools/setup_env.py $(VENV)
 .PHONY: help setup setup-demo system-packages test test-fast demo bench lint deploy deploy-keys undeploy wheelhouse clean
 
 help: ## list the targets
-	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-15s %s\n", $$1, $$2}'
 
 setup: ## create .venv and install everything (host, pi, sim, cluster, test and lint tools)
 	@$(SETUP) dev
