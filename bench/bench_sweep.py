@@ -5,7 +5,9 @@
     `--workers 1` and with `--workers 2`, one after the other in this run; the figure is
     the ratio of the sweeps' own wall times (`sweep_wall_s`: from the pool's start to the
     last run's end). Floor: ≥ 1.7×. The load average before and after is in the row:
-    other processes on the cores lower it.
+    other processes on the cores lower it; so does each worker's start (a fresh interpreter
+    importing torch and scipy, then its first daemon), paid once by each worker in
+    parallel and so not halved: `worker_start_s` says how long it took.
 (b) One session's cost, split from its events and summary (the 1-worker sweep's first
     run): babbling (the babble run), training (the babble-only map and every refinement),
     attempts (their runs), and I/O and the rest (fetching logs, writing the session's
@@ -36,9 +38,11 @@ from host_learner.local_daemon import KeySet, LocalDaemon
 BENCH = "sweep"
 ENABLE = "G2P_BENCH_SWEEP"
 RUNS, SEED = 15, 101
-SMALL_RUNS = 4
-#: Settings of the small sweep's sessions: a minute of babbling and a short search.
-SMALL_SETTINGS = ("--babble-s", "60", "--max-explore", "8", "--exploit", "2")
+SMALL_RUNS = 8
+#: Settings of the small sweep's sessions: 30 s of babbling and five attempts, every session
+#: alike (a threshold none reaches), so that no run outlasts the others.
+SMALL_SETTINGS = ("--babble-s", "30", "--max-explore", "5", "--exploit", "0",
+                  "--threshold", "1000000")
 MIN_SPEEDUP = 1.7
 TIMEOUT_S = 4 * 3600.0
 
@@ -74,6 +78,13 @@ def session_cost(session: Path, wall_s: float) -> dict[str, float]:
             "attempt_count": sum(1 for e in events if e["kind"] == "attempt")}
 
 
+def worker_start_s(sweep: Path) -> float:
+    """From the sweep folder's creation to its first session's, s: a pool worker's start
+    (interpreter, torch, scipy) and its first daemon's, which every worker pays once."""
+    first = min((run / "session.json").stat().st_mtime for run in (sweep / "runs").iterdir())
+    return first - (sweep / "sweep.json").stat().st_mtime
+
+
 def daemon_start_times(tmp: Path, repeats: int = 3) -> list[float]:
     """Wall times (s) from launching a simulated daemon to its ready file."""
     keys = KeySet.create(tmp / "keys")
@@ -93,6 +104,7 @@ def small_sweep_rows() -> list[dict[str, Any]]:
         for workers in (1, 2):
             walls[workers], numbers[workers] = run_sweep(
                 tmp / f"w{workers}", SMALL_RUNS, [*SMALL_SETTINGS, "--workers", str(workers)])
+        starts = {w: worker_start_s(tmp / f"w{w}") for w in (1, 2)}
         first = numbers[1]["per_run"][0]
         cost = session_cost(tmp / "w1" / "runs" / first["session"], float(first["wall_s"]))
         daemon = daemon_start_times(tmp)
@@ -101,9 +113,12 @@ def small_sweep_rows() -> list[dict[str, Any]]:
     same = [r["best_reward_mm"] for r in numbers[1]["per_run"]] == \
         [r["best_reward_mm"] for r in numbers[2]["per_run"]]
     return [
-        row(BENCH, f"sweep_{SMALL_RUNS}_runs_1_worker", [sweep_s[1]], command_wall_s=walls[1]),
+        row(BENCH, f"sweep_{SMALL_RUNS}_runs_1_worker", [sweep_s[1]], command_wall_s=walls[1],
+            worker_start_s=round(starts[1], 2)),
         row(BENCH, f"sweep_{SMALL_RUNS}_runs_2_workers", [sweep_s[2]], command_wall_s=walls[2],
             speedup_vs_peer=round(speedup, 2), same_results=same,
+            worker_start_s=round(starts[2], 2),
+            run_wall_s=[round(float(r["wall_s"]), 2) for r in numbers[2]["per_run"]],
             load_before=[round(x, 2) for x in load_before],
             load_after=[round(x, 2) for x in os.getloadavg()],
             floor_met=speedup >= MIN_SPEEDUP,
