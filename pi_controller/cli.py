@@ -13,15 +13,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
-from pi_controller.config import load_config
 from pi_controller.errors import RigError
 from pi_controller.logs import setup_logging
-from protocol.cli_args import OneLineParser, positive_int, seed_int, version_line
-from protocol.keys import DAEMON_KEY, KeyFileError, allow_host, init_keys
+from protocol.cli_args import OneLineParser, VersionAction, positive_int, seed_int
 
 COMMANDS = ("serve", "keys", "selftest", "safe-off")
 
@@ -33,7 +30,7 @@ DESCRIPTION = ("The G2P rig daemon: runs a tendon-driven leg (or its simulation)
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="g2p-pi", description=DESCRIPTION)
-    parser.add_argument("--version", action="version", version=version_line("g2p-pi"))
+    parser.add_argument("--version", action=VersionAction)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -85,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
+    from pi_controller.config import load_config
     from pi_controller.rigs.replay import replay_daemon_config
     from pi_controller.server import Daemon
 
@@ -98,6 +96,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def cmd_keys_init(args: argparse.Namespace) -> int:
+    from protocol.keys import DAEMON_KEY, init_keys
+
     public = init_keys(args.keys, DAEMON_KEY, force=args.force)
     (args.keys / "authorized").mkdir(exist_ok=True)
     print(f"daemon public key: {public} (copy it to each host; the secret stays here)")
@@ -106,29 +106,22 @@ def cmd_keys_init(args: argparse.Namespace) -> int:
 
 
 def cmd_keys_allow(args: argparse.Namespace) -> int:
+    from protocol.keys import allow_host
+
     target = allow_host(args.keys, args.host_key)
     print(f"authorised {args.host_key} as {target}")
     return 0
 
 
-def _rig_table(path: Path) -> dict:
-    try:
-        return dict(tomllib.loads(path.read_text()).get("rig", {}))
-    except FileNotFoundError:
-        raise RigError(f"--config: {path} does not exist") from None
-    except IsADirectoryError:
-        raise RigError(f"--config: {path} is a directory; give the TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RigError(f"--config: {path} is not valid TOML: {exc}") from None
-
-
 def cmd_selftest(args: argparse.Namespace) -> int:
+    from pi_controller.config_tables import read_toml
     from pi_controller.selftest import run_selftest
 
-    return run_selftest(_rig_table(args.config), reads=args.reads)
+    return run_selftest(dict(read_toml(args.config).get("rig", {})), reads=args.reads)
 
 
 def cmd_safe_off(args: argparse.Namespace) -> int:
+    from pi_controller.config import load_config
     from pi_controller.rigs import create_rig
 
     config = load_config(args.config, {"rig": args.rig})
@@ -146,6 +139,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args_list.insert(1 if args_list[:1] == ["--debug"] else 0, "serve")
     args = build_parser().parse_args(args_list)
     setup_logging()
+    from protocol.keys import KeyFileError  # zmq: only once a command runs
+
     try:
         return int(args.func(args))
     except (RigError, KeyFileError, OSError, ValueError) as exc:

@@ -23,9 +23,10 @@ from protocol.columns import (
     FLAG_KNEE_INVALID,
     FLAG_OVERCURRENT,
     FLAG_POWER_INVALID,
+    MOTORS,
 )
 
-N_MOTORS = 3
+N_MOTORS = len(MOTORS)
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
-"""Every mistake gets one clear line: a table of bad inputs to `g2p` and `g2p-pi`, each run in
-a real subprocess. Each must exit non-zero with exactly one line on stderr naming the culprit,
+"""Every mistake gets one clear line: a table of bad inputs to `g2p` and `g2p-pi`, each run
+through the CLI's `main` in this process (tests/cli_runs.py; one case of each CLI also as a
+real process). Each must exit non-zero with exactly one line on stderr naming the culprit,
 no traceback, and nothing created in the working directory. A new case is a line in a table."""
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 import pytest
 
 from protocol.keys import DAEMON_KEY, HOST_KEY, init_keys
+from tests.cli_runs import run_cli
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -117,11 +119,9 @@ def busy() -> Iterator[int]:
         yield sock.getsockname()[1]
 
 
-def run_cli(module: str, args: list[str], cwd: Path, files: Path,
-            busy: int) -> subprocess.CompletedProcess[str]:
-    words = [a.format(files=files, busy=busy) for a in args]
-    return subprocess.run([sys.executable, "-m", module, *words], cwd=cwd, capture_output=True,
-                          text=True, timeout=50)
+def run_case(prog: str, args: list[str], cwd: Path, files: Path,
+             busy: int) -> subprocess.CompletedProcess[str]:
+    return run_cli(prog, [a.format(files=files, busy=busy) for a in args], cwd)
 
 
 def assert_one_clear_line(result: subprocess.CompletedProcess[str], prog: str, needle: str,
@@ -138,16 +138,34 @@ def assert_one_clear_line(result: subprocess.CompletedProcess[str], prog: str, n
 @pytest.mark.parametrize("args,needle", [c[1:] for c in G2P_CASES], ids=[c[0] for c in G2P_CASES])
 def test_g2p_mistakes_get_one_clear_line(tmp_path: Path, files: Path, busy: int, args: list[str],
                                          needle: str) -> None:
-    result = run_cli("host_learner", args, tmp_path, files, busy)
+    result = run_case("g2p", args, tmp_path, files, busy)
     assert_one_clear_line(result, "g2p", needle, tmp_path)
+
+
+def serve_args(args: list[str]) -> list[str]:
+    serving = args[:1] not in (["keys"], ["selftest"], ["safe-off"])
+    return [*args, "--journal", "j"] if serving else args
 
 
 @pytest.mark.parametrize("args,needle", [c[1:] for c in PI_CASES], ids=[c[0] for c in PI_CASES])
 def test_g2p_pi_mistakes_get_one_clear_line(tmp_path: Path, files: Path, busy: int, args: list[str],
                                             needle: str) -> None:
-    serving = args[:1] not in (["keys"], ["selftest"], ["safe-off"])
-    result = run_cli("pi_controller", [*args, "--journal", "j"] if serving else args, tmp_path, files, busy)
+    result = run_case("g2p-pi", serve_args(args), tmp_path, files, busy)
     assert_one_clear_line(result, "g2p-pi", needle, tmp_path)
+
+
+@pytest.mark.parametrize("module,prog,args,needle", [
+    ("host_learner", "g2p", *next(c[1:] for c in G2P_CASES if c[0] == "unreachable")),
+    ("pi_controller", "g2p-pi", *next(c[1:] for c in PI_CASES if c[0] == "bind-in-use")),
+], ids=["g2p", "g2p-pi"])
+def test_a_real_process_exits_with_the_same_one_line(tmp_path: Path, files: Path, busy: int,
+                                                     module: str, prog: str, args: list[str],
+                                                     needle: str) -> None:
+    words = [a.format(files=files, busy=busy) for a in (serve_args(args) if prog == "g2p-pi" else args)]
+    result = subprocess.run([sys.executable, "-m", module, *words], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=50)
+    assert result.returncode == 1
+    assert_one_clear_line(result, prog, needle, tmp_path)
 
 
 def every_option(parser: argparse.ArgumentParser,
@@ -175,12 +193,44 @@ def test_version_and_python_dash_m(module: str, prog: str) -> None:
     assert out.returncode == 0 and out.stdout.startswith(f"{prog} 0.") and "wire protocol 1" in out.stdout
 
 
-def test_g2p_help_imports_no_scipy_or_torch() -> None:
+def modules_after_help(runs: str, wanted: str) -> str:
+    """In a fresh interpreter, `--help` to each (main, words) of the expression `runs`
+    (`main` is g2p's, `pi_main` g2p-pi's), then the sorted module names for which the
+    expression `wanted` (over a module name `m`) holds, as printed."""
     probe = ("import sys, contextlib, io\n"
-             "from host_learner.cli import main\n"
-             "with contextlib.redirect_stdout(io.StringIO()):\n"
-             "    try: main(['--help'])\n"
-             "    except SystemExit: pass\n"
-             "print(sorted({'scipy', 'torch', 'matplotlib', 'mujoco'} & set(sys.modules)))")
+             "from host_learner.cli import COMMANDS, main\n"
+             "from pi_controller.cli import main as pi_main\n"
+             f"for run, words in {runs}:\n"
+             "    with contextlib.redirect_stdout(io.StringIO()):\n"
+             "        try: run([*words, '--help'])\n"
+             "        except SystemExit: pass\n"
+             f"print(sorted(m for m in sys.modules if {wanted}))")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
-    assert out.stdout.strip() == "[]", out.stderr
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def test_no_help_imports_scipy_torch_matplotlib_or_mujoco() -> None:
+    """`g2p --help`, `g2p-pi --help` and every `g2p COMMAND --help`."""
+    runs = "[(main, []), (pi_main, []), *((main, [c.name]) for c in COMMANDS)]"
+    assert modules_after_help(runs, "m in ('scipy', 'torch', 'matplotlib', 'mujoco')") == "[]"
+
+
+def test_top_level_help_imports_no_command_module() -> None:
+    wanted = "m.startswith('host_learner.commands.') or m.split('.')[0] in ('numpy', 'zmq')"
+    assert modules_after_help("[(main, []), (pi_main, [])]", wanted) == "[]"
+
+
+def test_the_command_table_is_what_the_modules_register() -> None:
+    """Each module adds exactly its COMMANDS entries, and a parser built for one command lists
+    every command with the same help line as the full parser does."""
+    from host_learner.cli import COMMANDS, build_parser
+
+    def listing(parser: argparse.ArgumentParser) -> list[tuple[str, str | None]]:
+        action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        return [(c.dest, c.help) for c in action._choices_actions]
+
+    full = listing(build_parser())
+    assert full == [(c.name, c.help) for c in COMMANDS]
+    for command in ("status", "babble", "estop", "nonsense", ""):
+        assert listing(build_parser(command)) == full

@@ -29,8 +29,7 @@ RUN_FORMATS = ("csv", "paper", "mat", "parquet")
 def register(subparsers: Any) -> None:
     """Add the `export` subcommand to an argparse subparsers object."""
     parser = subparsers.add_parser(
-        "export", help="write a session's or a run's logs, or a map, in an open format",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "export", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("target", type=Path, help="a session folder, a run log (.csv) or a map (.pt)")
     parser.add_argument("--format", required=True, choices=tuple(SUFFIXES), help="the format to write")

@@ -31,8 +31,7 @@ from host_learner.session import Session
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("replay", help="re-run the learner over a recorded session",
-                                   description=__doc__,
+    parser = subparsers.add_parser("replay", description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("session", type=Path, help="a treadmill session folder")
     parser.add_argument("--with", dest="changes", action="append", default=[], metavar="KEY=VALUE",

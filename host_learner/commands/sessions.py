@@ -12,8 +12,7 @@ from typing import Any
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("sessions", help="list sessions and their headline numbers",
-                                   description=__doc__)
+    parser = subparsers.add_parser("sessions", description=__doc__)
     parser.add_argument("dir", type=Path, nargs="?", default=Path("sessions"),
                         help="folder to look in (default %(default)s)")
     parser.add_argument("--json", action="store_true", help="print the list as JSON")

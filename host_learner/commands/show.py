@@ -10,8 +10,7 @@ from typing import Any
 
 
 def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser("show", help="print one session's attempt table",
-                                   description=__doc__)
+    parser = subparsers.add_parser("show", description=__doc__)
     parser.add_argument("session", type=Path, help="a treadmill session folder")
     parser.add_argument("--json", action="store_true",
                         help="print the summary and every attempt as one JSON object")
