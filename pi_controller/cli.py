@@ -72,6 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     selftest.add_argument("--config", type=Path, required=True, help="the hardware rig's TOML config")
     selftest.add_argument("--reads", type=positive_int, default=3,
                           help="reads of each device (default %(default)s)")
+    selftest.add_argument("--json", action="store_true",
+                          help="print the rows as one JSON list instead of a table")
     selftest.set_defaults(func=cmd_selftest)
 
     safe_off = sub.add_parser("safe-off", help="set every output off")
@@ -117,7 +119,8 @@ def cmd_selftest(args: argparse.Namespace) -> int:
     from pi_controller.config_tables import read_toml
     from pi_controller.selftest import run_selftest
 
-    return run_selftest(dict(read_toml(args.config).get("rig", {})), reads=args.reads)
+    return run_selftest(dict(read_toml(args.config).get("rig", {})), reads=args.reads,
+                        as_json=args.json)
 
 
 def cmd_safe_off(args: argparse.Namespace) -> int:

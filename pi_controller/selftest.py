@@ -1,5 +1,6 @@
 """`g2p-pi selftest`: open every device of the hardware rig on its own, read it a few
-times and print one table row per device (device, address/pin, value, ok/fault).
+times and print one table row per device (device, address/pin, value, ok/fault), or
+with `--json` one JSON list of the same rows.
 
 Each device is opened separately, so one missing device does not hide the others.
 The motors are only set to duty 0 and read back: nothing moves.
@@ -7,6 +8,8 @@ The motors are only set to duty 0 and read back: nothing moves.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import sys
 from collections.abc import Callable, Mapping
 from contextlib import ExitStack
@@ -56,8 +59,10 @@ def run_selftest(
     out: TextIO = sys.stdout,
     pin_factory: Any = None,
     smbus: Any = None,
+    as_json: bool = False,
 ) -> int:
-    """Check every device `reads` times; print the table to `out`; 0 if all ok, else 1.
+    """Check every device `reads` times; print the table (or, with `as_json`, a JSON list
+    of {device, where, value, fault}, fault null when ok) to `out`; 0 if all ok, else 1.
 
     `config` is the `[rig]` table (a ConfigError propagates). `pin_factory` and
     `smbus` default as in `HardwareRig.from_config`.
@@ -75,7 +80,10 @@ def run_selftest(
             *test.power_sensors(smbus),
             *(test.motor(name) for name in MOTORS),
         ]
-    _print_table(rows, out)
+    if as_json:
+        print(json.dumps([dataclasses.asdict(row) for row in rows]), file=out)
+    else:
+        _print_table(rows, out)
     return 0 if all(row.fault is None for row in rows) else 1
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import io
+import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -69,6 +70,19 @@ def test_injected_faults_are_reported_and_exit_non_zero(bench: Bench) -> None:
     assert "fault: DeviceError: rig.motors.m1" in rows["motors.m1"]
     for ok in ("encoders.hip", "treadmill", "power.m0", "power.m2", "motors.m0", "motors.m2"):
         assert rows[ok].endswith("  ok")
+
+
+def test_json_lists_the_same_rows_with_their_faults(bench: Bench) -> None:
+    bench.bus.detach(0x41)
+    out = io.StringIO()
+    code = run_selftest(bench.config, out=out, pin_factory=bench.factory, smbus=bench.bus,
+                        as_json=True)
+    rows = json.loads(out.getvalue())
+    assert code == 1
+    assert [r["device"] for r in rows] == DEVICES
+    faulted = {r["device"] for r in rows if r["fault"] is not None}
+    assert faulted == {"power.m1"} and "0x41" in rows[DEVICES.index("power.m1")]["fault"]
+    assert rows[0]["where"].startswith("SPI") and rows[0]["value"].endswith("deg")
 
 
 def test_every_device_is_released_afterwards(bench: Bench) -> None:
