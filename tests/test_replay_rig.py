@@ -159,6 +159,20 @@ def test_a_run_whose_hash_does_not_match_its_activations_is_refused_by_name(
         create_rig("replay", {"journal": str(journal)})
 
 
+@pytest.mark.parametrize(("key", "value"), [
+    ("activation_band", 0.15), ("activation_band", [0.15]), ("rate_hz", "fast"), ("created", None),
+])
+def test_a_run_with_a_bad_meta_field_is_refused_naming_it(
+        recording: Path, tmp_path: Path, key: str, value: object) -> None:
+    journal = copy_journal(recording, tmp_path / "bad-meta")
+    path = journal / "runs" / "low" / "meta.json"
+    meta = json.loads(path.read_text())
+    meta[key] = value
+    path.write_text(json.dumps(meta))
+    with pytest.raises(ConfigError, match=rf"run 'low' .*meta.json lacks a valid '{key}'"):
+        create_rig("replay", {"journal": str(journal)})
+
+
 @pytest.mark.parametrize(("config", "message"), [
     ({}, "rig.journal: the replay rig needs the recorded journal"),
     ({"journal": "/nonexistent/j"}, "is not a journal"),

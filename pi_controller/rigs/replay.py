@@ -118,19 +118,23 @@ def _load_run(folder: Path) -> RecordedRun:
         summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
     except (OSError, ValueError) as exc:
         raise ConfigError(f"{where}: cannot be read ({exc})") from None
+    key = "activations_sha256"
     try:
-        digest = meta["activations_sha256"]
-        band = meta["activation_band"]
-        rate_hz = float(meta["rate_hz"])
-        created = float(meta["created"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ConfigError(f"{where}: meta.json lacks a valid {exc}") from None
+        digest = str(meta[key])
+        key = "activation_band"
+        low, high = (float(v) for v in meta[key])
+        key = "rate_hz"
+        rate_hz = float(meta[key])
+        key = "created"
+        created = float(meta[key])
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError(f"{where}: meta.json lacks a valid {key!r}") from None
     if activations_hash(requested) != digest:
         raise ConfigError(f"{where}: its activations.npy does not hash to the activations_sha256 "
                           "of its meta.json; the recording is refused")
     whole = len(raw) - len(raw) % ROW_DTYPE.itemsize  # a crash may leave part of a record
     rows = np.frombuffer(raw[:whole], dtype=ROW_DTYPE).copy()
-    applied, _ = clamp(requested, float(band[0]), float(band[1]))
+    applied, _ = clamp(requested, low, high)
     state = "incomplete" if summary is None else str(summary.get("state"))
     fault = None if summary is None else summary.get("fault")
     return RecordedRun(folder.name, str(meta.get("rig", "unknown")), created, rate_hz,
