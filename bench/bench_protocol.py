@@ -32,7 +32,7 @@ CODEC_REPEATS = 60
 LIST_REPEATS = 30
 WARMUP_REQUESTS = 30
 REQUESTS = 300
-#: Floor of the codec (issue: decode as views, copy once otherwise): ≤ this × a memcpy.
+#: Floor of the codec (decode as views, copy once otherwise): at most this × a memcpy.
 MAX_OVER_MEMCPY = 3.0
 REPO = Path(__file__).resolve().parents[1]
 

@@ -18,7 +18,7 @@ daemon's loop process.
 `over_physics` is the median over the repeats of physics time / stack time of the same
 repeat (neighbours in time, so a change of the machine's load hits both sides of a pair).
 
-Floor (the issue's): the whole stack at least 0.85 of the physics-only speed, and at
+Floor: the whole stack at least 0.85 of the physics-only speed, and at
 least 50× real time.
 
 Run directly (`python -m bench.bench_stack`) or through `python -m bench`.
