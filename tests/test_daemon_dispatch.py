@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 
 from pi_controller.config import DaemonConfig, RunLimits
+from pi_controller.errors import RigError
+from pi_controller.runs import REPLACE_INTERVAL_S
 from protocol import codec
 from protocol.columns import COLUMN_NAMES, FLAG_FAULT, FLAG_KNEE_INVALID
 from protocol.errors import RemoteError
@@ -320,6 +322,34 @@ def test_a_faulted_run_is_recorded_and_the_next_one_runs(daemon: InProcessDaemon
     assert not np.any(columns["flags"][:34] & FLAG_FAULT)
     daemon.request("start_run", {"run_id": "f2", "activations": acts(20)})
     assert daemon.wait_done("f2")["state"] == "complete"
+
+
+def test_a_dead_executor_is_replaced_before_a_run_or_the_run_is_refused_naming_why(
+        daemon: InProcessDaemon, monkeypatch: pytest.MonkeyPatch) -> None:
+    executor = daemon.runs.executor
+    attempts: list[str] = []
+
+    def replace_fails() -> None:
+        attempts.append(str(executor.death))
+        raise RigError("no loop process could be started")
+
+    monkeypatch.setattr(executor, "death", "killed by SIGKILL", raising=False)
+    monkeypatch.setattr(executor, "replace", replace_fails)
+    refused = error_of(daemon, "start_run", {"run_id": "d1", "activations": acts(10)})
+    assert refused.code == "internal" and "killed by SIGKILL" in refused.message
+    assert attempts == ["killed by SIGKILL"]
+    assert daemon.runs.journal.get("d1") is None  # nothing journaled, nothing moved
+    error_of(daemon, "start_run", {"run_id": "d1", "activations": acts(10)})
+    assert len(attempts) == 1  # at most one attempt every REPLACE_INTERVAL_S
+
+    def replace_works() -> None:
+        attempts.append("replaced")
+        executor.death = None
+
+    monkeypatch.setattr(executor, "replace", replace_works)
+    daemon.runs.replaced_at -= REPLACE_INTERVAL_S
+    daemon.request("start_run", {"run_id": "d1", "activations": acts(10)})
+    assert attempts[-1] == "replaced" and daemon.wait_done("d1")["state"] == "complete"
 
 
 def test_a_run_ends_only_when_the_main_thread_has_written_its_summary(gated: InProcessDaemon) -> None:
