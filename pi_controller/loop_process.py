@@ -349,6 +349,31 @@ class LoopProcess(Executor):
         ctx = multiprocessing.get_context("spawn")
         shm = SharedMemory(create=True, size=max(1, spec.max_ticks) * ROW_DTYPE.itemsize)
         try:
+            proc, conn, message = self._start_child(ctx, shm)
+        except BaseException:
+            shm.close()  # a failed start (retried every few seconds) leaves no mapping behind
+            raise
+        if message[0] != "ready":
+            proc.join(5)
+            conn.close()
+            shm.close()
+            raise error_from_wire(message[1])
+        self.proc = proc
+        self.caps: RigCapabilities = message[1]
+        self.realtime: list[str] = message[2]  #: what it reported about SCHED_FIFO / affinity
+        self._conn = conn
+        self._shm = shm  # unlinked already; the mapping lives as long as this handle
+        self.rows = np.ndarray((spec.max_ticks,), dtype=ROW_DTYPE, buffer=shm.buf)
+        self._replies: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
+        self.run: LoopRun | None = None
+        self.death = None
+        self._reader = threading.Thread(target=self._read, name="loop-pipe", daemon=True)
+        self._reader.start()
+
+    def _start_child(self, ctx: Any, shm: SharedMemory) -> tuple[Any, Any, tuple[Any, ...]]:
+        """Start the loop process on `shm` and wait for its first message (ready or error)."""
+        spec = self.spec
+        try:
             conn, child_conn = ctx.Pipe()
             proc = ctx.Process(target=child_main, args=(child_conn, spec, shm.name),
                                name="g2p-loop", daemon=True)
@@ -365,21 +390,7 @@ class LoopProcess(Executor):
                                f"({describe_exit(proc.exitcode)})") from None
         finally:
             shm.unlink()  # both processes have it mapped (or the start failed): no name left
-        if message[0] != "ready":
-            proc.join(5)
-            conn.close()
-            raise error_from_wire(message[1])
-        self.proc = proc
-        self.caps: RigCapabilities = message[1]
-        self.realtime: list[str] = message[2]  #: what it reported about SCHED_FIFO / affinity
-        self._conn = conn
-        self._shm = shm  # unlinked already; the mapping lives as long as this handle
-        self.rows = np.ndarray((spec.max_ticks,), dtype=ROW_DTYPE, buffer=shm.buf)
-        self._replies: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
-        self.run: LoopRun | None = None
-        self.death = None
-        self._reader = threading.Thread(target=self._read, name="loop-pipe", daemon=True)
-        self._reader.start()
+        return proc, conn, message
 
     def replace(self) -> None:
         dead = self.death
