@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import select
 import shlex
 import signal
 import sys
@@ -111,6 +113,23 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
     raise Terminated(signum)
 
 
+def _stdout_closed_by_reader() -> bool:
+    """Whether stdout is a pipe whose reader has gone (poll reports an error on its write
+    end); if so stdout is pointed at /dev/null so that the final flush stays quiet."""
+    try:
+        fd = sys.stdout.fileno()
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        closed = any(events & select.POLLERR for _, events in poller.poll(0))
+    except (OSError, ValueError):  # stdout replaced, closed or not a file
+        return False
+    if closed:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, fd)
+        os.close(devnull)
+    return closed
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one `g2p` command; returns the exit status.
 
@@ -127,6 +146,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(args.func(args))
+    except BrokenPipeError:
+        if not _stdout_closed_by_reader():
+            raise
+        return 128 + signal.SIGPIPE  # `g2p show S | head`: the reader has all it wanted
     except (LearnerError, OSError, EndpointError, KeyFileError) as exc:
         if args.debug:
             raise

@@ -234,3 +234,19 @@ def test_the_command_table_is_what_the_modules_register() -> None:
     assert full == [(c.name, c.help) for c in COMMANDS]
     for command in ("status", "babble", "estop", "nonsense", ""):
         assert listing(build_parser(command)) == full
+
+
+def test_a_reader_that_stops_early_gets_no_traceback(tmp_path: Path) -> None:
+    """`g2p sessions DIR | head -1`: once the reader has gone, g2p exits 141 (SIGPIPE's
+    status) and says nothing, rather than printing a BrokenPipeError."""
+    for i in range(1500):  # more rows than a pipe buffers
+        (tmp_path / f"s{i:04d}").mkdir()
+        (tmp_path / f"s{i:04d}" / "session.json").write_text("not json")
+    proc = subprocess.Popen([sys.executable, "-m", "host_learner.cli", "sessions", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stderr is not None
+    assert proc.stdout.readline().startswith("session")
+    proc.stdout.close()
+    status = proc.wait(timeout=60)
+    assert proc.stderr.read() == ""
+    assert status == 141
