@@ -13,4 +13,6 @@ def reward_mm(summary: Mapping[str, Any]) -> float:
 
     A summary journaled before `belt_travel_mm` existed holds the same value as `reward_mm`.
     """
-    return float(summary.get("belt_travel_mm", summary["reward_mm"]))
+    if "belt_travel_mm" in summary:  # version 2 sends no `reward_mm`
+        return float(summary["belt_travel_mm"])
+    return float(summary["reward_mm"])

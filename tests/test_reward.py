@@ -17,3 +17,7 @@ def test_the_reward_is_the_belt_travel() -> None:
 
 def test_a_summary_journaled_before_belt_travel_mm_still_has_its_reward() -> None:
     assert reward_mm({"reward_mm": -3.0}) == -3.0
+
+
+def test_a_version_2_summary_without_reward_mm_has_its_reward() -> None:
+    assert reward_mm({"belt_travel_mm": 7.5, "mean_power_w": 1.0}) == 7.5
