@@ -10,14 +10,14 @@ from pathlib import Path
 from typing import Any
 
 from host_learner.report.summary import read_summary, treadmill_summary
-from host_learner.session import Session
+from host_learner.session import SESSION_NAME, Session
 from host_learner.sweep import RunSpec
 
 
 def run_treadmill(spec: RunSpec) -> dict[str, Any]:
     """Run (or finish) the session of `spec`; returns its treadmill summary."""
     root = Path(spec.session_dir)
-    done = read_summary(root) if (root / "session.json").is_file() else None
+    done = read_summary(root) if (root / SESSION_NAME).is_file() else None
     if done is None or done.get("status") != "finished":
         _run_session(spec, root)
     session = Session.open(root)
@@ -45,7 +45,7 @@ def _run_session(spec: RunSpec, root: Path) -> None:
                                config=config_path) as daemon, \
                 RigClient(daemon.endpoint, keys.client_keys()) as client:
             hello = client.hello()
-            if (root / "session.json").is_file():
+            if (root / SESSION_NAME).is_file():
                 session = Session.open(root)
                 check_resumable(session, hello, force=False)
             else:

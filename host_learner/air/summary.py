@@ -9,6 +9,7 @@ import platform
 from pathlib import Path
 from typing import Any
 
+from host_learner.report.summary import SUMMARY_NAME
 from host_learner.session import Session
 from protocol.files import write_atomic
 
@@ -40,5 +41,5 @@ def write_summary(session: Session, kind: str, wall_s: float, **numbers: Any) ->
     figures = sorted(p.name for p in (session.root / "figures").glob("*.png"))
     summary = {"kind": kind, "session": str(session.root), "seed": session.seed,
                "wall_s": wall_s, "machine": machine(), "figures": figures, **numbers}
-    write_atomic(session.root / "summary.json", json.dumps(summary, indent=1, sort_keys=True))
+    write_atomic(session.root / SUMMARY_NAME, json.dumps(summary, indent=1, sort_keys=True))
     return summary

@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             paths = [args.out or Path(args.target.stem + SUFFIXES[fmt])]
         paths = [_free(path, args.force, source) for path, source in zip(paths, sources, strict=True)]
-        reporter = Reporter()
+        reporter = Reporter(quiet=args.json)
         for n, (path, source) in enumerate(zip(paths, sources, strict=True)):
             log = run_log(source)
             path.parent.mkdir(parents=True, exist_ok=True)

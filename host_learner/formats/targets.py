@@ -10,7 +10,7 @@ import numpy as np
 
 from host_learner.errors import DataError
 from host_learner.logfile import read_log_csv
-from host_learner.session import Session
+from host_learner.session import SESSION_NAME, Session
 from protocol.columns import COLUMN_NAMES
 
 MAP_SUFFIX = ".pt"
@@ -31,7 +31,7 @@ class RunLog:
 
 def target_kind(path: Path) -> str:
     """"session", "run" or "map"; a DataError naming the path for anything else."""
-    if path.is_dir() and (path / "session.json").is_file():
+    if path.is_dir() and (path / SESSION_NAME).is_file():
         return "session"
     if path.is_file() and path.suffix.lower() == ".csv":
         return "run"
@@ -39,7 +39,7 @@ def target_kind(path: Path) -> str:
         return "map"
     if not path.exists():
         raise DataError(f"{path} does not exist (give a session folder, a run log .csv or a map .pt)")
-    raise DataError(f"{path} is neither a session (a folder with session.json), a run log (.csv) "
+    raise DataError(f"{path} is neither a session (a folder with {SESSION_NAME}), a run log (.csv) "
                     "nor a map (.pt)")
 
 
@@ -57,12 +57,12 @@ def run_log(path: Path) -> RunLog:
     """One run log: through its session when it is `<session>/runs/<run_id>.csv` (so a
     truncated copy is refused), else as a bare CSV of our columns."""
     session_dir = path.parent.parent
-    if path.parent.name == "runs" and (session_dir / "session.json").is_file():
+    if path.parent.name == "runs" and (session_dir / SESSION_NAME).is_file():
         columns, summary = Session.open(session_dir).load_run(path.stem)
         return RunLog(path.stem, columns, summary)
     columns = read_log_csv(path)
     missing = [name for name in COLUMN_NAMES if name not in columns]
     if missing:
         raise DataError(f"{path}: line 1: missing column(s) {', '.join(missing)} "
-                        "(a run log has the 23 columns of docs/protocol.md §5)")
+                        f"(a run log has the {len(COLUMN_NAMES)} columns of docs/protocol.md §5)")
     return RunLog(path.stem, columns, None)

@@ -16,6 +16,7 @@ from typing import Any
 from host_learner.errors import LearnerError
 from host_learner.report.page import PAGE_NAME, Headline, Rendered, write_page
 from host_learner.report.summary import FIGURES_DIR, read_summary
+from host_learner.session import SESSION_NAME
 
 Renderer = Callable[[Path, "dict[str, Any] | None"], Rendered]
 
@@ -49,7 +50,7 @@ def report_kind(root: Path) -> tuple[str, dict[str, Any] | None]:
         if not isinstance(kind, str):
             raise LearnerError(f"{root / 'summary.json'} has no 'kind' (a string naming the experiment)")
         return kind, summary
-    if (root / "session.json").is_file():
+    if (root / SESSION_NAME).is_file():
         return "treadmill", None  # recorded before summary.json existed
     raise LearnerError(f"{root} is neither a session (session.json) nor a sweep (sweep.json)")
 

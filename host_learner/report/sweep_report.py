@@ -14,7 +14,7 @@ from host_learner.report.page import Headline, Rendered
 from host_learner.report.plots import new_figure, save
 from host_learner.report.stats import best_so_far, convex_hull, sweep_statistics
 from host_learner.report.summary import FIGURES_DIR, attempt_events, treadmill_summary
-from host_learner.session import Session, read_json
+from host_learner.session import SESSION_NAME, Session, read_json
 from host_learner.sweep import SWEEP_NAME
 
 
@@ -30,7 +30,7 @@ def render_sweep(root: Path, summary: dict[str, Any] | None) -> Rendered:
     runs = []
     for index in range(int(plan["runs"])):
         folder = root / "runs" / f"seed-{int(plan['seed']) + index:04d}"
-        if (folder / "session.json").is_file():
+        if (folder / SESSION_NAME).is_file():
             session = Session.open(folder)
             runs.append((run_label(index), treadmill_summary(session), attempt_events(session)))
     summaries = [s for _, s, _ in runs]
