@@ -105,6 +105,8 @@ def near_limit_fraction(hip_deg: np.ndarray, knee_deg: np.ndarray) -> float:
 def reward_figure(name: str, attempts: list[dict[str, Any]], summary: dict[str, Any], path: Path,
                   partial: bool) -> Path:
     """Reward per attempt, best so far, the threshold and the explore/exploit phases."""
+    from matplotlib.ticker import MaxNLocator
+
     fig, (ax,) = new_figure(8.0, 4.2)
     threshold = summary["threshold_mm"]
     if attempts:
@@ -126,6 +128,7 @@ def reward_figure(name: str, attempts: list[dict[str, Any]], summary: dict[str, 
         ax.text(0.5, 0.5, "no attempts yet", transform=ax.transAxes, ha="center", va="center")
     ax.axhline(threshold, color="red", ls="--", lw=1, label=f"threshold {threshold:g} mm")
     ax.set_xlabel("attempt")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # attempts are whole numbers
     ax.set_ylabel("reward: belt travel per attempt (mm)")
     ax.set_title(f"{name}: reward per attempt" + (" (partial)" if partial else ""))
     ax.grid(alpha=0.3)
