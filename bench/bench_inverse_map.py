@@ -16,7 +16,8 @@ on the shared machine hits all of them alike; medians over the seeds):
                         from MapConfig.curvature_samples training samples per epoch);
                         floor: at most FIT_FLOOR × the peer's time at a lower test MSE;
   lm_fit_30k_exact      the same with curvature_samples=None (every training sample, plain
-                        LM); floor: at most EXACT_FLOOR × the peer's time;
+                        LM); floor: at most EXACT_FLOOR × the peer's time at a lower
+                        test MSE;
   sklearn_mlp_default   MLPRegressor(hidden_layer_sizes=15, activation="logistic",
                         random_state=0), other settings default, fitted on the same
                         training split and scored on the same test split;
