@@ -18,6 +18,7 @@ from host_learner.client import RigClient
 from host_learner.commands.treadmill import add_session_args, run_session, session_report
 from host_learner.local_daemon import KeySet, LocalDaemon
 from host_learner.progress import Reporter
+from host_learner.treadmill_session import default_root
 
 #: The demo session seed unless --seed is given (why this one: docs/calibration.md).
 DEFAULT_SEED = 5
@@ -40,9 +41,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         fixed = False
     if args.session is None:
-        args.session = Path("sessions") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
+        args.session = default_root("demo")
     reporter = Reporter(quiet=args.quiet)
-    if fixed:
+    if fixed and not args.resume:  # a resumed session keeps the seed it was made with
         reporter.line(f"seed {DEFAULT_SEED}: the demo's fixed seed (--seed N for another)")
     t0 = time.monotonic()
     # Ctrl-C and SIGTERM (a KeyboardInterrupt, host_learner.cli) abort the run in flight,
