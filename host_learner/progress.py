@@ -4,8 +4,9 @@ elsewhere, and messages and table rows either way.
 On a terminal each run (ticks) and each fit (epochs) gets a tqdm bar that disappears when
 it is done or when the next message prints, so only the messages and the table stay on
 screen. When the output is not a terminal (a pipe, a log file under nohup), work that
-lasts longer than `every_s` prints one plain line every `every_s` seconds and one when it
-is done, so a five-minute babble leaves a readable trace without control characters.
+lasts longer than `every_s` prints one plain line every `every_s` seconds and, for a run,
+one when it is done (a fit's end is the message printed after it: its length is not known
+in advance), so a five-minute babble leaves a readable trace without control characters.
 """
 
 from __future__ import annotations
