@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -17,6 +18,13 @@ from tests.daemon_proc import DaemonProcess, KeySet, make_keys, start_daemon
 settings.register_profile("ci", derandomize=True)
 settings.register_profile("explore", derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+# A shell starts a background job (`make test &`, some CI runners) with SIGINT ignored, and
+# an ignored signal stays ignored in every child: the tests that interrupt `g2p` with
+# SIGINT would then see it run on. A Python handler is reset to the default on exec, so
+# setting one here gives the children the SIGINT a terminal would.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture
