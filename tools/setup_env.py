@@ -7,8 +7,8 @@ Runs on a bare Python ≥ 3.11 (standard library only). Steps, each announced on
 with its duration:
 
 1. `python -m venv` (with pip), unless the environment already exists;
-2. uv into that environment from the package registry (`pip install uv`), unless it is
-   there already;
+2. uv into that environment from the package registry (`pip install uv`, at the version
+   constraints.txt pins), unless it is there already;
 3. the project, editable, with the extras and the exact pins of constraints.txt: by uv
    (seconds with a warm cache), or by pip if uv cannot be had or fails (minutes). uv is
    given pip's own index settings (`pip config list`: find-links, index-url,
@@ -146,7 +146,8 @@ def main(argv: Sequence[str]) -> int:
     use_uv = os.environ.get("G2P_SETUP_INSTALLER", "uv") != "pip"
     if use_uv and not uv.exists():
         use_uv = run_step("fetching uv (a fast installer) with pip",
-                          [str(python), "-m", "pip", "install", "--quiet", "uv"], quiet_ok=True)
+                          [str(python), "-m", "pip", "install", "--quiet", "--constraint",
+                           "constraints.txt", "uv"], quiet_ok=True)
     if not (use_uv and install_with_uv(python, uv, spec)):
         install_with_pip(python, spec)
     (venv / STAMP_NAME).write_text(json.dumps({"extras": wanted, "inputs": inputs_hash()}) + "\n")
