@@ -74,6 +74,8 @@ def parse_changes(items: list[str]) -> dict[str, Any]:
             name = key[4:]
             if name == "curvature_samples":
                 changes[key] = _number(item, text, int, low=0.0) or None  # 0: exact LM
+            elif map_fields[name].type in ("str", str):
+                changes[key] = text  # a name, e.g. map.damping=trainlm; MapConfig checks it
             else:
                 kind = int if map_fields[name].type in ("int", int) else float
                 changes[key] = _number(item, text, kind)

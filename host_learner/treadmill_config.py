@@ -42,7 +42,5 @@ class TreadmillConfig:
         data.setdefault("lag_ticks", 0)
         cycle = CycleShape.from_dict(data.pop("cycle")) if "cycle" in data else LEGACY_CYCLE
         search = SearchConfig(**data.pop("search", {}))
-        map_data = dict(data.pop("map", {}))
-        if isinstance(map_data.get("split"), list):
-            map_data["split"] = tuple(map_data["split"])
-        return cls(**data, cycle=cycle, search=search, map=MapConfig(**map_data))
+        map_config = MapConfig.from_dict(data.pop("map", {}))
+        return cls(**data, cycle=cycle, search=search, map=map_config)

@@ -1,6 +1,6 @@
 """The inverse map: the closed-form Gauss–Newton algebra against autograd, the separable
-Levenberg–Marquardt training (exact and sampled curvature), early stopping,
-determinism, persistence."""
+Levenberg–Marquardt training (exact and sampled curvature), its damping rules, early
+stopping, determinism, persistence, and configs recorded before the damping settings."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ import torch
 import host_learner.inverse_map.gauss_newton as gauss_newton_module
 from host_learner.errors import ConfigError, DataError
 from host_learner.inverse_map import InverseMap, MapConfig, min_samples, split_indices
+from host_learner.inverse_map.damping import MU_MIN, NielsenDamping, damping_for, predicted_reduction
 from host_learner.inverse_map.gauss_newton import (
     CurvatureSample,
     curvature_sums,
@@ -23,7 +24,9 @@ from host_learner.inverse_map.gauss_newton import (
     reduced_matrix,
 )
 from host_learner.inverse_map.network import NetShape, augment, forward
+from host_learner.map_config import TRAINLM_SETTINGS
 from host_learner.trajectory import JointRange
+from host_learner.treadmill_config import TreadmillConfig
 
 KIN_UNITS = np.array([30.0, 200.0, 3000.0, 40.0, 250.0, 4000.0])  # deg, deg/s, deg/s² scales
 
@@ -129,6 +132,58 @@ def test_reduced_step_is_the_full_step_damped_on_the_hidden_layer() -> None:
     torch.testing.assert_close(step, full_step[:n1], rtol=1e-9, atol=1e-10)
 
 
+def test_predicted_reduction_is_the_linear_models_for_the_full_damped_step() -> None:
+    shape = NetShape(6, 4, 2)
+    w1, inputs, target = random_problem(50, shape, seed=4)
+    at = project(w1, inputs, target)
+    theta = torch.cat([at.w1.flatten(), at.w2.flatten()])
+    jacobian = torch.autograd.functional.jacobian(lambda p: forward(p, inputs, shape).T.flatten(), theta)
+    residual = (target - forward(theta, inputs, shape)).T.flatten()
+    jtj, jte = jacobian.T @ jacobian, jacobian.T @ residual
+    ridge = gauss_newton_module.OUTPUT_RIDGE * float((at.hidden @ at.hidden.T).diagonal().mean())
+    mu, n1 = 0.7, shape.n_hidden_params
+    damped = jtj.clone()
+    damped.diagonal()[:n1] += mu
+    damped.diagonal()[n1:] += ridge
+    full_step = torch.linalg.solve(damped, torch.cat([jte[:n1], jte[n1:] - ridge * at.w2.flatten()]))
+    # ‖e‖² + λ‖W2‖² minus its linear model after the step over both layers
+    after = residual - jacobian @ full_step
+    w2_after = at.w2.flatten() + full_step[n1:]
+    model_drop = at.loss - float(after @ after + ridge * (w2_after @ w2_after))
+    gradient = hidden_gradient(at.w2, inputs, at.hidden, at.residual).flatten()
+    reduced = reduced_matrix(at.w2, curvature_sums(inputs, at.hidden))
+    reduced.diagonal().add_(mu)
+    step = torch.linalg.solve(reduced, gradient)
+    assert predicted_reduction(step, gradient, mu) == pytest.approx(model_drop, rel=1e-8)
+
+
+def test_nielsen_damping_follows_the_gain_ratio_and_doubles_its_rise_on_each_rejection() -> None:
+    damping = damping_for(MapConfig(damping="nielsen", mu=1.0))
+    assert isinstance(damping, NielsenDamping)
+    damping.accepted(1.0)  # the model predicted the drop exactly: the largest fall, ÷3
+    assert damping.mu == pytest.approx(1 / 3)
+    damping.accepted(0.5)  # 1 − 0³: unchanged
+    assert damping.mu == pytest.approx(1 / 3)
+    for _ in range(3):
+        damping.rejected()  # ×2, ×4, ×8
+    assert damping.mu == pytest.approx(64 / 3)
+    damping.accepted(0.25)  # 1 − (−½)³ = 9/8, and the next rejection is ×2 again
+    damping.rejected()
+    assert damping.mu == pytest.approx(64 / 3 * 9 / 8 * 2)
+    tiny = damping_for(MapConfig(damping="nielsen", mu=MU_MIN * 1.5))
+    tiny.accepted(1.0)
+    assert tiny.mu == MU_MIN
+
+
+def test_trainlm_damping_multiplies_by_its_fixed_factors() -> None:
+    damping = damping_for(MapConfig(damping="trainlm", mu=1.0, mu_up=10.0, mu_down=0.1))
+    damping.rejected()
+    damping.rejected()
+    assert damping.mu == 100.0
+    damping.accepted(1.0)  # the gain ratio is not used
+    assert damping.mu == pytest.approx(10.0)
+
+
 def test_projection_solves_the_output_layer_by_least_squares() -> None:
     shape = NetShape(6, 5, 3)
     w1, inputs, target = random_problem(80, shape, seed=1)
@@ -210,7 +265,7 @@ def test_lm_recovers_a_known_network_and_beats_gradient_descent() -> None:
 
 def test_early_stopping_keeps_the_best_validation_weights() -> None:
     kin, act = noisy_data(120)
-    config = MapConfig(hidden=20, max_fail=4)
+    config = MapConfig(hidden=20, max_fail=4, min_val_improvement=0.0)
     fitted, record = InverseMap.fit(kin, act, config=config, seed=3)
     assert record.stop_reason == "validation"
     assert record.epochs - record.best_epoch == config.max_fail
@@ -218,6 +273,26 @@ def test_early_stopping_keeps_the_best_validation_weights() -> None:
     assert record.val_mse == min(record.val_mse_per_epoch) < record.val_mse_per_epoch[-1]
     _, val_idx, _ = split_indices(len(kin), config.split, seed=3)
     np.testing.assert_allclose(mse(fitted.predict(kin[val_idx]), act[val_idx]), record.val_mse, rtol=1e-9)
+
+
+@pytest.mark.parametrize(("damping", "n", "data_seed", "seed"),
+                         [("nielsen", 300, 0, 2), ("trainlm", 400, 2, 0)])
+def test_early_stopping_counts_only_relative_progress_but_keeps_the_best_weights(
+    damping: str, n: int, data_seed: int, seed: int
+) -> None:
+    kin, act = noisy_data(n, seed=data_seed)
+    config = MapConfig(hidden=8, max_fail=3, min_val_improvement=0.01, damping=damping)
+    fitted, record = InverseMap.fit(kin, act, config=config, seed=seed)
+    val = record.val_mse_per_epoch
+    progress = 0  # the last epoch whose validation MSE fell by 1 % from the previous such
+    for epoch in range(1, len(val)):
+        if val[epoch] < 0.99 * val[progress]:
+            progress = epoch
+    assert record.stop_reason == "validation" and record.epochs == progress + config.max_fail
+    assert record.best_epoch == int(np.argmin(val)) > progress  # a smaller gain still kept
+    _, val_idx, _ = split_indices(len(kin), config.split, seed=seed)
+    np.testing.assert_allclose(mse(fitted.predict(kin[val_idx]), act[val_idx]), record.val_mse, rtol=1e-9)
+    assert record.trial_steps >= record.epochs
 
 
 def test_refinement_warm_starts_from_the_hidden_layer_and_keeps_the_scalers() -> None:
@@ -267,6 +342,28 @@ def test_save_load_round_trip_gives_identical_predictions(tmp_path: Path) -> Non
     assert loaded.joint_range == fitted.joint_range
     assert loaded.history == fitted.history
     assert loaded.history[0].versions["torch"] == torch.__version__
+
+
+def test_a_map_config_recorded_before_the_damping_settings_reads_as_trainlm(tmp_path: Path) -> None:
+    recorded = json.loads(json.dumps(dataclasses.asdict(MapConfig(hidden=3, max_epochs=2))))
+    for name in TRAINLM_SETTINGS:
+        del recorded[name]  # as written before the settings existed
+    old = dataclasses.replace(MapConfig(hidden=3, max_epochs=2), **TRAINLM_SETTINGS)
+    assert old.damping == "trainlm" and old.min_val_improvement == 0.0
+    assert MapConfig.from_dict(recorded) == old
+    assert MapConfig.from_dict(json.loads(json.dumps(dataclasses.asdict(MapConfig())))) == MapConfig()
+    # the readers of recorded configs: a session's settings and a map file
+    session_config = json.loads(json.dumps(TreadmillConfig().to_dict()))
+    session_config["map"] = recorded
+    assert TreadmillConfig.from_dict(session_config).map == old
+    fitted, _ = InverseMap.fit(*noisy_data(60), config=MapConfig(hidden=3, max_epochs=2))
+    path = tmp_path / "old-config.pt"
+    fitted.save(path)
+    content = torch.load(path, weights_only=True)
+    meta = json.loads(content["meta_json"])
+    meta["config"] = recorded
+    torch.save({"meta_json": json.dumps(meta), "tensors": content["tensors"]}, path)
+    assert InverseMap.load(path).config == old
 
 
 def test_load_rejects_a_file_that_is_not_a_map(tmp_path: Path) -> None:
@@ -334,6 +431,10 @@ def test_bad_configuration_is_rejected() -> None:
         MapConfig(split=(0.8, 0.15, 0.15))
     with pytest.raises(ConfigError, match="curvature_samples must be ≥ 1 or None"):
         MapConfig(curvature_samples=0)
+    with pytest.raises(ConfigError, match="damping must be one of trainlm, nielsen, got 'marquardt'"):
+        MapConfig(damping="marquardt")
+    with pytest.raises(ConfigError, match=r"min_val_improvement must lie in \[0, 1\)"):
+        MapConfig(min_val_improvement=1.0)
 
 
 def test_predict_checks_its_input() -> None:

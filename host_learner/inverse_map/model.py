@@ -184,6 +184,7 @@ class InverseMap:
             warm_start=warm_start,
             torch_threads=self.config.torch_threads,
             curvature_samples=curvature.size,
+            trial_steps=outcome.trial_steps,
             versions=software_versions(RECORDED_VERSIONS),
         )
         self.history.append(record)
@@ -215,13 +216,11 @@ class InverseMap:
     def load(cls, path: str | Path) -> InverseMap:
         """Read a map written by `save`."""
         tensors, meta = read_map_file(path)
-        config = meta["config"]
-        config["split"] = tuple(config["split"])
         joint_range = meta["joint_range"]
         return cls(
             tensors["theta"],
             {name: tensors[name] for name in ("x_min", "x_max", "y_min", "y_max")},
-            MapConfig(**config),
+            MapConfig.from_dict(meta["config"]),
             joint_range=None if joint_range is None else JointRange.from_dict(joint_range),
             history=[TrainingRecord.from_dict(record) for record in meta["history"]],
         )

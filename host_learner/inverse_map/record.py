@@ -43,6 +43,9 @@ class TrainingRecord:
     curvature_samples: int | None = None
     """Training samples the Gauss–Newton matrix was built from each epoch (n_train: all
     of them, exact LM)."""
+    trial_steps: int | None = None
+    """Trial steps evaluated, accepted and rejected, each a projection of the training
+    split (None: recorded before they were counted)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
