@@ -14,10 +14,12 @@ Rows (timed cases run side by side: for each seed our fits and the peer in turn,
 on the shared machine hits all of them alike; medians over the seeds):
   lm_fit_30k            our InverseMap.fit, MapConfig defaults (the Gauss–Newton matrix
                         from MapConfig.curvature_samples training samples per epoch);
-                        floor: at most FIT_FLOOR × the peer's time at a lower test MSE;
+                        floor: at most FIT_FLOOR × the peer's time (medians) at a lower
+                        test MSE than the peer's on every seed;
   lm_fit_30k_exact      the same with curvature_samples=None (every training sample, plain
-                        LM); floor: at most EXACT_FLOOR × the peer's time at a lower
-                        test MSE;
+                        LM); floor: at most EXACT_FLOOR × the peer's time, likewise;
+  lm_fit_30k_trainlm    the default fit with MATLAB trainlm's damping and early stopping
+                        (map_config.TRAINLM_SETTINGS), no floor: what the defaults gain;
   sklearn_mlp_default   MLPRegressor(hidden_layer_sizes=15, activation="logistic",
                         random_state=0), other settings default, fitted on the same
                         training split and scored on the same test split;
@@ -56,7 +58,7 @@ from bench.common import row
 from host_learner.babble import babble_sequence
 from host_learner.dataset import Accumulator, kinematics_and_activations_from_log
 from host_learner.inverse_map import InverseMap, MapConfig, TrainingRecord, split_indices
-from host_learner.map_config import DEFAULT_LAG_TICKS
+from host_learner.map_config import DEFAULT_LAG_TICKS, TRAINLM_SETTINGS
 from host_learner.trajectory import JointRange, attempt_activations
 from pi_controller.config import RunLimits
 from protocol.columns import APPLIED
@@ -223,11 +225,13 @@ def run() -> list[dict]:
     kin, act = kinematics_and_activations_from_log(log, RATE_HZ, lag_ticks=LAG_TICKS)
     config = MapConfig()
     exact = dataclasses.replace(config, curvature_samples=None)
+    trainlm = dataclasses.replace(config, **TRAINLM_SETTINGS)
 
-    fits, exact_fits, peers = [], [], []
+    fits, exact_fits, trainlm_fits, peers = [], [], [], []
     for seed in SEEDS:
         fits.append(fit_ours(kin, act, seed, config))
         exact_fits.append(fit_ours(kin, act, seed, exact))
+        trainlm_fits.append(fit_ours(kin, act, seed, trainlm))
         peers.append(fit_peer(kin, act, seed))
     peer_s = [wall for wall, _, _ in peers]
     peer_mse = statistics.median(mse for _, _, mse in peers)
@@ -249,12 +253,14 @@ def run() -> list[dict]:
         records = [record for _, record, _ in results]
         mse = statistics.median(record.test_mse for record in records)
         ratio = statistics.median(times) / statistics.median(peer_s)
+        lower_every_seed = all(record.test_mse < peer_mse_s for record, (_, _, peer_mse_s)
+                               in zip(records, peers, strict=True))
         check: dict[str, object] = {}
         if floor is not None:
             check = {
-                "floor_met": mse < peer_mse and ratio <= floor,
-                "floor": (f"≤ {floor}× scikit-learn's MLPRegressor's time at a lower test MSE (time ratio "
-                          f"{ratio:.2f}, MSE {mse:.4f} vs {peer_mse:.4f})"),
+                "floor_met": lower_every_seed and ratio <= floor,
+                "floor": (f"≤ {floor}× scikit-learn's MLPRegressor's time at a lower test MSE on every "
+                          f"seed (time ratio {ratio:.2f}, median MSE {mse:.4f} vs {peer_mse:.4f})"),
             }
         return row(
             BENCH,
@@ -265,6 +271,7 @@ def run() -> list[dict]:
             ratio=ratio,
             **check,
             per_seed_epochs=[record.epochs for record in records],
+            per_seed_trial_steps=[record.trial_steps for record in records],
             per_seed_test_mse=[record.test_mse for record in records],
             per_seed_s=times,
             ms_per_epoch=statistics.median(
@@ -285,6 +292,7 @@ def run() -> list[dict]:
             machine=note,
         ),
         lm_row("lm_fit_30k_exact", exact_fits, EXACT_FLOOR),
+        lm_row("lm_fit_30k_trainlm", trainlm_fits, None),
         row(
             BENCH,
             "sklearn_mlp_default",

@@ -18,8 +18,10 @@ from host_learner.errors import ConfigError
 DEFAULT_LAG_TICKS = 2
 #: The damping rules `MapConfig.damping` takes (host_learner/inverse_map/damping.py).
 DAMPING_RULES = ("trainlm", "nielsen")
-#: MATLAB trainlm's damping and early stopping (the defaults): every map config recorded
-#: before these two settings existed trained so, and reads back so (`MapConfig.from_dict`).
+#: MATLAB trainlm's damping and early stopping, where the defaults depart from them:
+#: `dataclasses.replace(MapConfig(), **TRAINLM_SETTINGS)` trains with trainlm's rules.
+#: Every map config recorded before these two settings existed trained so, and reads back
+#: so (`MapConfig.from_dict`).
 TRAINLM_SETTINGS: dict[str, Any] = {"damping": "trainlm", "min_val_improvement": 0.0}
 
 
@@ -33,10 +35,10 @@ class MapConfig:
     mu: float = 1e-3
     """Initial damping added to the diagonal of the hidden layer's Gauss–Newton matrix;
     reset to this at every fit or refine."""
-    damping: str = "trainlm"
-    """How mu moves between trial steps: "trainlm", MATLAB trainlm's fixed factors mu_up
-    and mu_down, or "nielsen", Nielsen's gain-ratio rule (the rules:
-    host_learner/inverse_map/damping.py)."""
+    damping: str = "nielsen"
+    """How mu moves between trial steps: "nielsen", Nielsen's gain-ratio rule, or
+    "trainlm", MATLAB trainlm's fixed factors mu_up and mu_down (the rules:
+    host_learner/inverse_map/damping.py; why "nielsen": docs/inverse_map.md)."""
     mu_up: float = 10.0
     """"trainlm" rule: factor applied to mu after a step that did not lower the training
     error."""
@@ -53,7 +55,7 @@ class MapConfig:
     """Training stops ("validation") after this many consecutive epochs without progress
     in the validation MSE (`min_val_improvement`); the best-validation weights are kept in
     every case."""
-    min_val_improvement: float = 0.0
+    min_val_improvement: float = 2e-3
     """Relative drop of the validation MSE that counts as progress: an epoch progresses if
     its validation MSE is below (1 − this) × that of the last epoch that did (epoch 0 to
     begin with). 0: any new best counts (MATLAB trainlm), and near the end of a fit, where
