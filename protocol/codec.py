@@ -5,17 +5,19 @@ An array travels as msgpack extension type 1 whose payload is the msgpack of
 ALLOWED_DTYPES are accepted. `decode` raises `ProtocolError` (BAD_MESSAGE, or TOO_LARGE
 over `max_bytes`) for any garbage and never anything else.
 
-Copies of an array's bytes: the encoder makes the ext payload (one copy) and msgpack packs
-it into the message; the decoder gets the payload from msgpack (one copy) and returns a
-read-only view on it when its raw bytes start at a multiple of the item size, else one
-more copy, also read-only. The encoder picks msgpack formats that put the raw bytes at a
-multiple of 8 into the payload (docs/protocol.md §2.2), so its own arrays decode as views.
+Copies of an array's bytes: the encoder copies them once, into the message. msgpack packs
+the message with a short placeholder for each array, and the arrays' headers and bytes
+are joined in at the placeholders (`_splice`). The decoder gets the payload from msgpack
+(one copy) and returns a read-only view on it when its raw bytes start at a multiple of
+the item size, else one more copy, also read-only. The encoder picks msgpack formats that
+put the raw bytes at a multiple of 8 into the payload (docs/protocol.md §2.2), so its own
+arrays decode as views.
 """
 
 from __future__ import annotations
 
 import math
-import threading
+import os
 from typing import Any
 
 import msgpack
@@ -53,31 +55,68 @@ def _shape_array(shape: tuple[int, ...], padding: int) -> bytes:
     return header + b"".join(msgpack.packb(d) for d in shape)
 
 
-def _array_payload(dtype: str, shape: tuple[int, ...], raw: memoryview | bytes) -> bytes:
-    """msgpack of [dtype, shape, raw] whose raw bytes start at a multiple of RAW_ALIGNMENT."""
-    plain = 1 + 4 + len(_shape_array(shape, 0)) + 5  # fixarray, fixstr, shape, bin 32
+_FIXEXT = {1: 0xD4, 2: 0xD5, 4: 0xD6, 8: 0xD7, 16: 0xD8}  #: payload length → fixext marker
+
+
+def _ext_header(length: int) -> bytes:
+    """The msgpack header of an ext-1 object with a `length`-byte payload, in the format
+    msgpack itself picks for that length (so a message is the same bytes either way)."""
+    if length in _FIXEXT:
+        return bytes([_FIXEXT[length], ARRAY_EXT])
+    for marker, width in ((0xC7, 1), (0xC8, 2), (0xC9, 4)):  # ext 8, 16, 32
+        if length < 1 << (8 * width):
+            return bytes([marker]) + length.to_bytes(width, "big") + bytes([ARRAY_EXT])
+    raise TypeError(f"an array of {length} bytes cannot be sent")
+
+
+def _array_payload(obj: np.ndarray) -> tuple[bytes, memoryview | bytes]:
+    """An array as its ext payload in two parts: (the msgpack before the raw bytes, the raw
+    bytes), the raw bytes a view on the array where it is already little-endian and
+    C-contiguous. The header's formats put the raw bytes at a multiple of RAW_ALIGNMENT."""
+    arr = obj
+    if arr.dtype.byteorder == ">" or (arr.dtype.byteorder == "=" and np.little_endian is False):
+        arr = arr.astype(arr.dtype.newbyteorder("<"))
+    if not arr.flags.c_contiguous:
+        arr = arr.copy(order="C")  # not ascontiguousarray: it turns a 0-d array 1-d
+    dtype = arr.dtype.str
+    if dtype not in ALLOWED_DTYPES:
+        raise TypeError(f"arrays of dtype {arr.dtype} cannot be sent")
+    raw = memoryview(arr.reshape(-1)).cast("B") if arr.size else b""  # type: ignore[arg-type]
+    plain = 1 + 4 + len(_shape_array(arr.shape, 0)) + 5  # fixarray, fixstr, shape, bin 32
     outer, text, dims = _PADDINGS[-plain % RAW_ALIGNMENT]
-    header = (_ARRAY3[outer] + _STR3[text] + dtype.encode("ascii") + _shape_array(shape, dims)
-              + b"\xc6" + len(raw).to_bytes(4, "big"))
-    return b"".join((header, raw))
+    header = (_ARRAY3[outer] + _STR3[text] + dtype.encode("ascii")
+              + _shape_array(arr.shape, dims) + b"\xc6" + len(raw).to_bytes(4, "big"))
+    return header, raw
 
 
-def _default(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        arr = obj
-        if arr.dtype.byteorder == ">" or (arr.dtype.byteorder == "=" and np.little_endian is False):
-            arr = arr.astype(arr.dtype.newbyteorder("<"))
-        if not arr.flags.c_contiguous:
-            arr = arr.copy(order="C")  # not ascontiguousarray: it turns a 0-d array 1-d
-        dtype = arr.dtype.str
-        if dtype not in ALLOWED_DTYPES:
-            raise TypeError(f"arrays of dtype {arr.dtype} cannot be sent")
-        # A byte view of the array, not .tobytes(): the payload is its one copy.
-        raw = memoryview(arr.reshape(-1)).cast("B") if arr.size else b""  # type: ignore[arg-type]
-        return msgpack.ExtType(ARRAY_EXT, _array_payload(dtype, arr.shape, raw))
+def _placeholder() -> msgpack.ExtType:
+    """An ext-1 object of 16 random bytes whose wire bytes do not overlap themselves (no
+    prefix is also a suffix), so that no occurrence of them can straddle another."""
+    while True:
+        ext = msgpack.ExtType(ARRAY_EXT, os.urandom(16))
+        wire = _ext_header(16) + ext.data
+        if all(wire[i:] != wire[:-i] for i in range(1, len(wire))):
+            return ext
+
+
+#: What msgpack packs in an array's place (`encode` then joins the array in there),
+#: `_PLACEHOLDER_BYTES` on the wire.
+_PLACEHOLDER = _placeholder()
+_PLACEHOLDER_BYTES = _ext_header(16) + _PLACEHOLDER.data
+
+
+def _plain(obj: Any) -> Any:
+    """What msgpack packs for an object it has no format of its own for."""
     if isinstance(obj, np.generic):
         return obj.item()
     raise TypeError(f"cannot encode {type(obj).__name__}")
+
+
+def _whole_array(obj: Any) -> Any:
+    """`default` of the packer that packs arrays whole (see `encode`)."""
+    if isinstance(obj, np.ndarray):
+        return msgpack.ExtType(ARRAY_EXT, b"".join(_array_payload(obj)))
+    return _plain(obj)
 
 
 def _malformed(detail: str) -> ProtocolError:
@@ -166,28 +205,32 @@ def _check_pairs(pairs: list[tuple[Any, Any]]) -> dict[Any, Any]:
     return obj
 
 
-#: Each thread keeps one Packer, whose buffer then stays allocated from one message to the
-#: next (a fresh multi-megabyte buffer per message costs more in page faults than the
-#: copy); one that has packed a message over this size is dropped instead of kept.
-_KEEP_PACKER_BYTES = 8 << 20
-_packers = threading.local()
-
-
 def encode(obj: Any) -> bytes:
-    """Encode plain data (dict/list/str/int/float/bool/None/bytes) and numpy arrays."""
-    packer = getattr(_packers, "packer", None)
-    if packer is None:
-        packer = msgpack.Packer(default=_default, use_bin_type=True, strict_types=False)
-    try:
-        data: bytes = packer.pack(obj)
-    except BaseException:
-        packer = None  # a failed pack may leave bytes behind in the buffer
-        raise
-    finally:
-        _packers.packer = packer
-    if len(data) > _KEEP_PACKER_BYTES:
-        _packers.packer = None
-    return data
+    """Encode plain data (dict/list/str/int/float/bool/None/bytes) and numpy arrays.
+
+    msgpack packs the message with `_PLACEHOLDER` for each array, then the arrays' ext
+    headers, payload headers and raw bytes are joined in at the placeholders: one copy of
+    each array's bytes. Should the placeholder's random bytes also occur in the message's
+    own data (bytes or ext values), the message is packed again with whole arrays."""
+    arrays: list[np.ndarray] = []
+
+    def hold_place(value: Any) -> Any:
+        if isinstance(value, np.ndarray):
+            arrays.append(value)
+            return _PLACEHOLDER
+        return _plain(value)
+
+    packed = msgpack.Packer(default=hold_place, use_bin_type=True).pack(obj)
+    if not arrays:
+        return packed
+    pieces = packed.split(_PLACEHOLDER_BYTES)
+    if len(pieces) != len(arrays) + 1:
+        return msgpack.Packer(default=_whole_array, use_bin_type=True).pack(obj)
+    parts: list[bytes | memoryview] = [pieces[0]]
+    for arr, after in zip(arrays, pieces[1:]):
+        header, raw = _array_payload(arr)
+        parts += (_ext_header(len(header) + len(raw)), header, raw, after)
+    return b"".join(parts)
 
 
 def decode(data: bytes, max_bytes: int = MAX_MESSAGE_BYTES) -> Any:

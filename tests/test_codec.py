@@ -123,6 +123,41 @@ def test_raw_bytes_start_at_a_multiple_of_8_in_the_encoders_payload(arr: np.ndar
     assert payload.endswith(raw) and (len(payload) - len(raw)) % 8 == 0
 
 
+def _packed_whole(value: Any) -> bytes:
+    """`value` as msgpack packs it with each array's ext payload built in full beforehand:
+    what the encoder's placeholder-and-join must produce byte for byte."""
+    def whole(obj: Any) -> Any:
+        if isinstance(obj, np.ndarray):
+            return msgpack.ExtType(ARRAY_EXT, b"".join(codec._array_payload(obj)))
+        return obj.item()
+    return msgpack.packb(value, default=whole, use_bin_type=True)
+
+
+@given(values)
+def test_joining_arrays_in_gives_the_bytes_msgpack_would(value: Any) -> None:
+    assert codec.encode(value) == _packed_whole(value)
+
+
+@pytest.mark.parametrize("size", [0, 1, 2, 5, 6, 200, 40_000, 70_000])
+def test_every_ext_format_is_joined_in_as_msgpack_picks_it(size: int) -> None:
+    """Payload lengths across fixext 16, ext 8, ext 16 and ext 32 (an empty array's payload
+    is 16 bytes: fixext 16, the placeholder's own format)."""
+    message = {"a": np.arange(size, dtype="|u1"), "b": [np.zeros((size, 2)), "after"]}
+    assert codec.encode(message) == _packed_whole(message)
+    assert same(codec.decode(codec.encode(message)), message)
+
+
+def test_a_message_holding_the_placeholders_bytes_still_round_trips() -> None:
+    message = {"data": b"x" + codec._PLACEHOLDER_BYTES + b"y", "arr": np.arange(5.0),
+               "ext": codec._PLACEHOLDER}
+    encoded = codec.encode(message)
+    assert encoded == _packed_whole(message)
+    out = msgpack.unpackb(encoded, raw=False, ext_hook=lambda code, data: (code, data))
+    assert out["data"] == message["data"]
+    assert out["ext"] == (ARRAY_EXT, codec._PLACEHOLDER.data)
+    assert np.array_equal(codec._ext_hook(*out["arr"]), np.arange(5.0))
+
+
 def test_a_decoded_array_cannot_be_written() -> None:
     out = codec.decode(codec.encode(np.zeros((4, 3))))
     with pytest.raises(ValueError, match="read-only"):
