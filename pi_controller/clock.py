@@ -28,8 +28,10 @@ class Clock(Protocol):
 class RealClock:
     """perf_counter_ns, sleeping until `spin_ns` before the deadline and then spinning.
 
-    The spin absorbs the scheduler's wake-up latency (~0.1–1 ms on a loaded Linux box).
-    The coarse sleep is `stop.wait`, so a stop request ends the wait at once.
+    The spin absorbs the scheduler's wake-up latency: ~0.1 ms on an idle Linux box, up to
+    ~1.3 ms on a kernel without preemption while other tasks make long system calls (the
+    daemon's `spin_ms` setting). The coarse sleep is `stop.wait`, so a stop request ends
+    the wait at once.
     """
 
     def __init__(self, spin_ns: int = 1_000_000) -> None:

@@ -75,6 +75,12 @@ class DaemonConfig:
     """Try SCHED_FIFO and gc-off during runs."""
     cpu: int | None = None
     """Pin the loop process to this CPU."""
+    spin_ms: float = 3.0
+    """On the real clock the loop sleeps until this long before each deadline, then spins,
+    ms. It covers the wake-up delay: a kernel built without preemption (like this
+    project's development VM, and Raspberry Pi OS's default) wakes the loop only when the
+    task on its core leaves the kernel, up to about 1.3 ms under a busy server. Costs
+    spin_ms / period of a core (3 ms of a 12.8 ms tick: 23 %)."""
     retention_days: float | None = None
     """Delete fetched runs older than this, days."""
     retention_mb: float | None = None
@@ -91,6 +97,8 @@ class DaemonConfig:
     """The TOML file read (g2p calibrate writes it); None: none."""
 
 
+MAX_SPIN_MS = 20.0  #: a longer spin than this is a config mistake (at 78 Hz, a whole tick)
+
 #: DaemonConfig fields that are not keys of the [daemon] table.
 _NOT_DAEMON_KEYS = ("run", "safety", "rig_name", "rig", "config_path")
 
@@ -100,6 +108,9 @@ def _check_daemon_ranges(daemon: dict[str, Any]) -> None:
         raise ConfigError(f"daemon.clock: must be 'real' or 'virtual', got {daemon['clock']!r}")
     if daemon.get("telemetry_decimation", 1) < 1:
         raise ConfigError(f"daemon.telemetry_decimation: must be ≥ 1, got {daemon['telemetry_decimation']}")
+    if not 0 <= daemon.get("spin_ms", 0) <= MAX_SPIN_MS:
+        raise ConfigError(f"daemon.spin_ms: must be between 0 and {MAX_SPIN_MS:g}, "
+                          f"got {daemon['spin_ms']}")
     for key in ("retention_days", "retention_mb"):
         if (daemon.get(key) or 0) < 0:
             raise ConfigError(f"daemon.{key}: must be ≥ 0, got {daemon[key]}")

@@ -94,6 +94,7 @@ class LoopSpec:
     safety: SafetyLimits
     realtime: bool  #: try SCHED_FIFO (and gc off during runs)
     cpu: int | None  #: pin the loop process to this CPU
+    spin_ms: float  #: the real clock's spin before each deadline, ms
     max_ticks: int  #: rows of the shared block: the longest run
 
 
@@ -194,8 +195,9 @@ def _open(spec: LoopSpec, conn: Connection, shm_name: str) -> tuple[Rig, SharedM
         rig.close()
         conn.send(("failed", error_to_wire(exc)))
         return None
-    lines = (apply_realtime(spec.realtime, spec.cpu) if spec.clock == "real"
-             else ["real-time settings not used on the virtual clock"])
+    lines = ([*apply_realtime(spec.realtime, spec.cpu),
+              f"spins the last {spec.spin_ms:g} ms before each deadline"]
+             if spec.clock == "real" else ["real-time settings not used on the virtual clock"])
     conn.send(("ready", caps, lines))  # the server logs the lines
     return rig, shm
 
@@ -247,7 +249,8 @@ def child_main(conn: Connection, spec: LoopSpec, shm_name: str) -> None:
         return
     rig, shm = opened
     rows = np.ndarray((spec.max_ticks,), dtype=ROW_DTYPE, buffer=shm.buf)
-    clock: Clock = VirtualClock() if spec.clock == "virtual" else RealClock()
+    clock: Clock = (VirtualClock() if spec.clock == "virtual"
+                    else RealClock(spin_ns=round(spec.spin_ms * 1e6)))
     why = "quit"
     try:
         while True:

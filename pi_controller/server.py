@@ -248,7 +248,7 @@ class Daemon:
         try:
             self.loop = LoopProcess(LoopSpec(  # the rig is built there, outputs off
                 config.rig_name, config.rig, config.seed, config.clock, config.safety,
-                config.realtime, config.cpu, config.run.max_ticks))
+                config.realtime, config.cpu, config.spin_ms, config.run.max_ticks))
         except BaseException:
             self.sockets.close()
             raise

@@ -34,8 +34,9 @@ RATE = 78.0
 PERIOD_S = 1.0 / RATE
 
 
-def spec(rig: str = "fake", clock: str = "virtual", **rig_config: object) -> LoopSpec:
-    return LoopSpec(rig, rig_config, 0, clock, SafetyLimits(), False, None, 2000)
+def spec(rig: str = "fake", clock: str = "virtual", spin_ms: float = 3.0,
+         **rig_config: object) -> LoopSpec:
+    return LoopSpec(rig, rig_config, 0, clock, SafetyLimits(), False, None, spin_ms, 2000)
 
 
 @pytest.fixture
@@ -67,6 +68,29 @@ def drain(q: queue.SimpleQueue[int]) -> list[int]:
     while not q.empty():
         items.append(q.get())
     return items
+
+
+@pytest.mark.parametrize("spin_ms", [0.0, 2.5])
+def test_the_real_clock_spins_as_configured_and_keeps_the_grid(spin_ms: float) -> None:
+    proc = LoopProcess(spec(clock="real", spin_ms=spin_ms))
+    try:
+        assert f"spins the last {spin_ms:g} ms before each deadline" in proc.realtime
+        plan = plan_for("spin", 40)
+        proc.prepare(plan)
+        run = proc.start(plan)
+        assert run.ended.wait(30) and run.result is not None
+        assert run.result.state == "complete" and run.result.n_rows == 40
+        starts = proc.rows[:40]["t_start_s"]
+        late_ms = proc.rows[:40]["lateness_ms"]
+        # every tick starts at or after its deadline (spin or no spin), and the deadlines
+        # are slots of the 78 Hz grid (consecutive ones, unless a stall of the machine
+        # made a tick overrun and the next take the next free slot)
+        assert (late_ms >= 0).all()
+        slots = (starts - late_ms / 1e3) / PERIOD_S
+        np.testing.assert_allclose(slots, np.round(slots), atol=1e-4)
+        assert slots[0] == pytest.approx(0, abs=1e-4) and (np.diff(np.round(slots)) >= 1).all()
+    finally:
+        proc.close()
 
 
 def test_the_loop_process_logs_the_rows_the_loop_in_a_thread_logs(loop: LoopProcess) -> None:
