@@ -42,7 +42,7 @@ ENERGY = tuple(f"energy_{m}_j" for m in MOTORS)
 # Per-row flags.
 FLAG_HIP_INVALID = 1 << 0  #: hip encoder read failed; hip_deg repeats the last good value
 FLAG_KNEE_INVALID = 1 << 1  #: knee encoder read failed; knee_deg repeats the last good value
-FLAG_TREADMILL_INVALID = 1 << 2  #: treadmill counter unavailable
+FLAG_TREADMILL_INVALID = 1 << 2  #: treadmill counter unavailable (reserved: no rig sets it)
 FLAG_POWER_INVALID = 1 << 3  #: a power sensor did not answer; its power/energy are 0
 FLAG_CLAMPED = 1 << 4  #: the requested activation was clamped into the tension band
 FLAG_LATE = 1 << 5  #: the tick started later than the lateness tolerance

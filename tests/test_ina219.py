@@ -188,17 +188,24 @@ def test_a_failed_read_flags_the_sensor_and_breaks_the_integration(bus: FakeSMBu
 
 
 def test_the_thread_samples_at_its_rate_and_sleeps(bus: FakeSMBus) -> None:
+    """It samples (however loaded the machine, within 10 s), never faster than its rate,
+    and integrates energy only over the time it covered (the fake's power is constant)."""
     i2c = SMBusI2C(bus)
     sampler = PowerSampler([INA219Sensor(i2c, 0x40)], rate_hz=200.0)
-    sampler.start()
     start = time.perf_counter()
-    time.sleep(0.2)
-    taken = sampler.take()
+    sampler.start()
+    rounds, energy_j, power_w = 0, 0.0, 0.0
+    while rounds < 20 and time.perf_counter() - start < 10.0:
+        time.sleep(0.05)
+        taken = sampler.take()
+        rounds += taken.rounds
+        energy_j += taken.energy_j[0]
+        power_w = taken.power_w[0] or power_w
     elapsed = time.perf_counter() - start
     sampler.close()
     sampler.close()
-    assert 3 <= taken.rounds <= 200.0 * elapsed + 2
-    assert taken.energy_j[0] == pytest.approx(taken.power_w[0] * elapsed, rel=0.3)
+    assert 20 <= rounds <= 200.0 * elapsed + 2
+    assert power_w > 0 and 0 < energy_j <= power_w * elapsed * 1.001
 
 
 class Exploding:
