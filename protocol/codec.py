@@ -227,7 +227,7 @@ def encode(obj: Any) -> bytes:
     if len(pieces) != len(arrays) + 1:
         return msgpack.Packer(default=_whole_array, use_bin_type=True).pack(obj)
     parts: list[bytes | memoryview] = [pieces[0]]
-    for arr, after in zip(arrays, pieces[1:]):
+    for arr, after in zip(arrays, pieces[1:], strict=True):
         header, raw = _array_payload(arr)
         parts += (_ext_header(len(header) + len(raw)), header, raw, after)
     return b"".join(parts)
