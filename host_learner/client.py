@@ -204,29 +204,32 @@ class RigClient:
 
     def run(self, run_id: str, activations: np.ndarray, *,
             options: Mapping[str, Any] | None = None, rate_hz: float | None = None,
-            progress: Progress | None = None) -> RunResult:
+            progress: Progress | None = None, say: Callable[[str], None] | None = None,
+            ) -> RunResult:
         """start_run + wait + fetch: safe to call again with the same run_id after any failure.
 
         The host stops what it started: Ctrl-C or SIGTERM while the run may be moving the
         rig sends `abort` for it (waiting at most ABORT_WAIT_S for the reply) before the
-        interrupt goes on up."""
+        interrupt goes on up; `say` prints what the abort did (default: a line on stderr;
+        a caller showing a progress bar passes what clears the bar first)."""
         try:
             self.start_run(run_id, activations, options, rate_hz)
             self.wait(run_id, progress=progress)
         except KeyboardInterrupt:
-            self.abort_on_interrupt(run_id)
+            self.abort_on_interrupt(run_id, say)
             raise
         return self.fetch(run_id)
 
-    def abort_on_interrupt(self, run_id: str) -> None:
-        """Best-effort abort of `run_id` on the way out; says on stderr what happened."""
+    def abort_on_interrupt(self, run_id: str, say: Callable[[str], None] | None = None) -> None:
+        """Best-effort abort of `run_id` on the way out; says what happened through `say`
+        (default: a line on stderr)."""
+        say = say or (lambda text: print(text, file=sys.stderr))
         try:
             state = self._client.request("abort", {"run_id": run_id}, timeout_s=ABORT_WAIT_S).body
-            print(f"g2p: aborted run {run_id} (it had logged {state['rows']} of "
-                  f"{state['n_ticks']} ticks)", file=sys.stderr)
+            say(f"g2p: aborted run {run_id} (it had logged {state['rows']} of "
+                f"{state['n_ticks']} ticks)")
         except RemoteError as exc:  # not started, or already over: nothing moves
-            print(f"g2p: run {run_id} is not running ({exc.code}); nothing to abort",
-                  file=sys.stderr)
+            say(f"g2p: run {run_id} is not running ({exc.code}); nothing to abort")
         except (TransportError, KeyboardInterrupt):
-            print(f"g2p: could not reach {self.endpoint} to abort run {run_id}: stop it with "
-                  f"`g2p abort --pi {self.endpoint}` or `g2p estop`", file=sys.stderr)
+            say(f"g2p: could not reach {self.endpoint} to abort run {run_id}: stop it with "
+                f"`g2p abort --pi {self.endpoint}` or `g2p estop`")

@@ -87,6 +87,13 @@ class Reporter:
         self.out.write(text + "\n")
         self.out.flush()
 
+    def notice(self, text: str) -> None:
+        """Print one message even when quiet (what the host did to the rig, such as an
+        abort on Ctrl-C), on a line of its own: any bar in progress is cleared first."""
+        self._close()
+        self._plain = None
+        self._write_plain(text)
+
     def table_row(self, name: str, header: Sequence[str], row: str) -> None:
         """Print `row` of the table `name`, preceded the first time by its `header` lines."""
         if name not in self._tables:

@@ -116,7 +116,8 @@ class LiveRig:
         return self.client.run(run_id, request.activations,
                                options=scene_option(self.offered, request.scene),
                                rate_hz=self.rate_hz,
-                               progress=lambda d, n: self.report.bar(request.label, d, n))
+                               progress=lambda d, n: self.report.bar(request.label, d, n),
+                               say=self.report.notice)
 
 
 #: Largest difference between recomputed and recorded activations a resume accepts: the

@@ -125,6 +125,16 @@ def test_on_a_terminal_bars_leave_nothing_behind() -> None:
     assert visible_lines(out.getvalue()) == ["babbling", "legend", "header", "row 1", "row 2"]
 
 
+@pytest.mark.parametrize("quiet", [False, True])
+def test_a_notice_mid_bar_lands_on_a_line_of_its_own_even_when_quiet(quiet: bool) -> None:
+    out = FakeTerminal()
+    report = Reporter(out, quiet=quiet)
+    report.bar("babble", 260, 2340)
+    report.notice("g2p: aborted run s-babble (it had logged 260 of 2340 ticks)")
+    assert visible_lines(out.getvalue()) == [
+        "g2p: aborted run s-babble (it had logged 260 of 2340 ticks)"]
+
+
 def test_off_a_terminal_long_work_prints_plain_lines_and_short_work_none() -> None:
     out = io.StringIO()
     report = Reporter(out, every_s=0.0)  # every call is "long enough"
