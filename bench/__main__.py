@@ -29,6 +29,7 @@ from bench.common import (
     machine,
     write_results,
 )
+from protocol.memory import keep_freed_memory
 
 BENCH_DIR = Path(__file__).resolve().parent
 
@@ -65,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown benchmark {', '.join(unknown)} (have: {', '.join(names)})")
 
+    keep_freed_memory()  # as g2p and g2p-pi do (protocol/memory.py)
     info = machine()
     cpu_start = cpu_times()
     started = time.time()

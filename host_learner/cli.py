@@ -141,8 +141,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser(command_word(words) or "").parse_args(words)
     from protocol.endpoints import EndpointError  # the command's module has imported both
     from protocol.keys import KeyFileError
+    from protocol.memory import keep_freed_memory
 
     args.argv, args.resume_command = words, None
+    keep_freed_memory()  # logs of big runs arrive and decode without page faults
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(args.func(args))

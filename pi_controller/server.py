@@ -38,6 +38,7 @@ from protocol.endpoints import Endpoint, parse_endpoint
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.files import write_atomic
 from protocol.limits import DEFAULT_FETCH_ROWS, MAX_FETCH_ROWS, MAX_LIST_RUNS, MAX_MESSAGE_BYTES
+from protocol.memory import keep_freed_memory
 from protocol.messages import (
     DEFAULT_ESTOP_REASON,
     PROTOCOL_VERSION,
@@ -297,11 +298,12 @@ class Daemon:
         # thread runs Python; a 1 ms switch interval (default 5 ms) bounds that wait, so a
         # dead loop process or a journal failure is acted on within a tick.
         sys.setswitchinterval(0.001)
+        malloc = keep_freed_memory()  # fetch replies of big runs without page faults
         self.runs.journal.apply_retention()
         event(log, "serving", event="serving", endpoint=self.sockets.endpoint,
               telemetry=self.sockets.telemetry_endpoint, rig=self.runs.caps.name,
               clock=self.config.clock, curve=self.config.keys is not None,
-              loop_pid=self.loop.proc.pid, realtime=self.loop.realtime)
+              loop_pid=self.loop.proc.pid, realtime=self.loop.realtime, malloc=malloc)
         self.write_ready_file()
         self.watchdog.ready()
         poller = zmq.Poller()
