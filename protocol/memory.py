@@ -4,8 +4,8 @@ A fetch reply of a babble run is a bytes object of about 2 MB, and decoding it m
 another of the same size; both are freed once the message has been handled. With glibc's
 default settings malloc then unmaps such a block, or gives the top of the heap back to
 the kernel, so the next message of that size runs through freshly zeroed pages, one page
-fault per 4 KiB: encoding and decoding a 1.9 MB message took 1.5 ms that way instead of
-0.35 ms (bench_protocol's codec row, the same process either way).
+fault per 4 KiB: encoding and decoding a 1.9 MB message over and over took 1.5 ms a
+message that way (about 900 page faults) instead of 0.33 ms (none), on the development VM.
 
 `keep_freed_memory` asks malloc to serve blocks up to the largest message from the heap
 and to keep that much free memory at the heap's top instead of returning it: at most
