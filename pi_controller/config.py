@@ -77,9 +77,9 @@ class DaemonConfig:
     """Pin the loop process to this CPU."""
     spin_ms: float = 3.0
     """On the real clock the loop sleeps until this long before each deadline, then spins,
-    ms. It covers the wake-up delay: a kernel built without preemption (like this
-    project's development VM, and Raspberry Pi OS's default) wakes the loop only when the
-    task on its core leaves the kernel, up to about 1.3 ms under a busy server. Costs
+    ms. It covers the wake-up delay: a kernel running without preemption (the development
+    VM's log says "Dynamic Preempt: none") wakes the loop only when the task on its core
+    leaves the kernel, up to about 1.3 ms after the timer under a busy server. Costs
     spin_ms / period of a core (3 ms of a 12.8 ms tick: 23 %)."""
     retention_days: float | None = None
     """Delete fetched runs older than this, days."""
@@ -97,7 +97,7 @@ class DaemonConfig:
     """The TOML file read (g2p calibrate writes it); None: none."""
 
 
-MAX_SPIN_MS = 20.0  #: a longer spin than this is a config mistake (at 78 Hz, a whole tick)
+MAX_SPIN_MS = 20.0  #: a longer spin than this is a config mistake (a 78 Hz tick is 12.8 ms)
 
 #: DaemonConfig fields that are not keys of the [daemon] table.
 _NOT_DAEMON_KEYS = ("run", "safety", "rig_name", "rig", "config_path")
