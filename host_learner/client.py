@@ -26,6 +26,8 @@ from protocol.limits import DEFAULT_FETCH_ROWS
 from protocol.transport import Client, ClientKeys
 
 Progress = Callable[[int, int], None]  #: (rows done, rows planned)
+#: Shortest pause between two status polls of `RigClient.wait`, s.
+MIN_POLL_S = 0.002
 
 #: How long an interrupted command waits for the daemon to confirm its abort, s.
 ABORT_WAIT_S = 2.0
@@ -175,17 +177,29 @@ class RigClient:
 
     def wait(self, run_id: str, *, progress: Progress | None = None,
              timeout_s: float = 3600.0, poll_s: float = 0.05) -> dict[str, Any]:
-        """Poll until the run has finished; returns its final state."""
+        """Poll until the run has finished; returns its final state.
+
+        Polls every `poll_s` s, and sooner when the rows' progress since the first poll says
+        the run ends before then (at most every MIN_POLL_S s): a simulated run of a few
+        seconds is then seen to end within milliseconds, not up to `poll_s` later."""
         deadline = time.monotonic() + timeout_s
+        first: tuple[float, int] | None = None  # (time, rows) of the first poll
         while True:
             state = self.status(run_id)
+            now, rows, n_ticks = time.monotonic(), int(state["rows"]), int(state["n_ticks"])
             if progress is not None:
-                progress(int(state["rows"]), int(state["n_ticks"]))
+                progress(rows, n_ticks)
             if state["state"] != "running":
                 return state
-            if time.monotonic() > deadline:
+            if now > deadline:
                 raise RigUnavailable(f"{self.endpoint}: run {run_id} still running after {timeout_s} s")
-            time.sleep(poll_s)
+            pause = poll_s
+            if first is None:
+                first = (now, rows)
+            elif rows > first[1]:
+                rows_per_s = (rows - first[1]) / (now - first[0])
+                pause = min(poll_s, max((n_ticks - rows) / rows_per_s, MIN_POLL_S))
+            time.sleep(pause)
 
     def fetch(self, run_id: str, *, chunk_rows: int = DEFAULT_FETCH_ROWS) -> RunResult:
         """The whole log of a finished run, in chunks."""
