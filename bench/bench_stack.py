@@ -9,8 +9,9 @@
 Both get the same 23,400-tick babble (host_learner.babble.babble_sequence, seed 0) in
 the sim rig's default `treadmill` scene; each side first runs a 1 s warm-up that is not
 timed; then REPEATS timed runs, interleaved (physics, stack, physics, stack, ...).
-`wait` polls status every 50 ms (the client's default), so the stack time includes up
-to 50 ms of polling granularity. The daemon's loop runs in its own process
+`wait` polls status every 50 ms (the client's default) and sooner once the rows'
+progress says the run ends before the next poll, so the stack time includes a few ms of
+polling granularity. The daemon's loop runs in its own process
 (pi_controller/loop_process.py) with the rig, and hands the rows over through shared
 memory, a report every 5 ms: the physics side runs in this process, the stack's in the
 daemon's loop process.
