@@ -113,7 +113,11 @@ def uv_flags(pip_config: str) -> list[str]:
 
 
 def install_with_uv(python: Path, uv: Path, spec: str) -> bool:
-    argv = [str(uv), "pip", "install", "--quiet", "--python", str(python),
+    # --compile-bytecode, as pip does by default: otherwise every interpreter compiles the
+    # modules it imports, and where .pyc files are not written (PYTHONDONTWRITEBYTECODE,
+    # set on the development VM) each start of g2p or the daemon pays it again (torch,
+    # scipy and mujoco imported in 3.2 s instead of 1.6 s; `make test` took 14 min, not 8).
+    argv = [str(uv), "pip", "install", "--quiet", "--python", str(python), "--compile-bytecode",
             "--index-strategy", "unsafe-best-match", *pip_index_flags(python),
             "--constraint", "constraints.txt", "--editable", spec]
     return run_step(f"installing {spec} with uv", argv, quiet_ok=True)
