@@ -80,12 +80,8 @@ class Reporter:
 
     def line(self, text: str) -> None:
         """Print one message (any bar in progress is cleared first)."""
-        if self.quiet:
-            return
-        self._close()
-        self._plain = None
-        self.out.write(text + "\n")
-        self.out.flush()
+        if not self.quiet:
+            self.notice(text)
 
     def notice(self, text: str) -> None:
         """Print one message even when quiet (what the host did to the rig, such as an

@@ -57,6 +57,12 @@ def attempt_events(session: Path) -> list[dict]:
     return [e for e in Session.open(session).events() if e["kind"] == "attempt"]
 
 
+def second_attempts_run_log(session: Path) -> tuple[Path, list[str]]:
+    """The run-log CSV of the session's second attempt, and its lines (with line ends)."""
+    target = session / "runs" / f"{attempt_events(session)[1]['run_id']}.csv"
+    return target, target.read_text().splitlines(keepends=True)
+
+
 def test_the_recorded_session_replays_with_every_decision_matching(
         recorded: Path, capsys: pytest.CaptureFixture[str]) -> None:
     before = {p: p.read_bytes() for p in recorded.rglob("*") if p.is_file()}
@@ -74,9 +80,7 @@ def test_the_recorded_session_replays_with_every_decision_matching(
 def test_a_corrupt_run_file_is_named_with_its_attempt(
         recorded: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     session = copy_of(recorded, tmp_path)
-    run_id = attempt_events(session)[1]["run_id"]
-    target = session / "runs" / f"{run_id}.csv"
-    lines = target.read_text().splitlines(keepends=True)
+    target, lines = second_attempts_run_log(session)
     target.write_text("".join(lines[: len(lines) // 2]))
     status, _, err = g2p(capsys, "replay", str(session), "--quiet")
     assert status == 1
@@ -200,9 +204,7 @@ def test_sessions_lists_each_with_its_headline(
 def test_a_run_whose_requested_activations_differ_does_not_answer(
         recorded: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     session = copy_of(recorded, tmp_path)
-    run_id = attempt_events(session)[1]["run_id"]
-    target = session / "runs" / f"{run_id}.csv"
-    lines = target.read_text().splitlines(keepends=True)
+    target, lines = second_attempts_run_log(session)
     column = lines[0].strip().split(",").index("req_m0")
     fields = lines[5].rstrip("\n").split(",")
     fields[column] = repr(float(fields[column]) + 1e-12)
