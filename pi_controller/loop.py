@@ -95,25 +95,30 @@ def run_loop(
             t0 += round(plan.settle_ticks * period_ns)
         requested, applied = plan.requested.tolist(), plan.applied.tolist()
         clamped = plan.clamped.tolist()
+        # The per-tick path binds its calls to locals: every attribute lookup saved here is
+        # saved 78 times a second, and on the virtual clock the loop's own work is what
+        # separates the stack's speed from the physics' (bench/bench_stack.py).
+        now_ns, sleep_until = clock.now_ns, clock.sleep_until
+        read, drive, check, put = rig.read, rig.drive, guard.check, row_queue.put
+        deadline = t0
         for k in range(n):
-            deadline = t0 + round(slot * period_ns)
-            if stop.is_set() or clock.sleep_until(deadline, stop):
+            if sleep_until(deadline, stop):  # True once a stop is requested
                 state, message = "aborted", "aborted on request"
                 break
-            start = clock.now_ns()
-            sample = rig.read()
+            start = now_ns()
+            sample = read()
             try:
-                guard.check(sample, k)
-                duty = rig.drive(plan.applied[k])
+                check(sample, k)
+                duty = drive(plan.applied[k]).tolist()
             except RigFault as exc:
                 # The reading that ended the run is part of its record: log it, flagged,
                 # with the idle tension the outputs go to next and no duty written.
                 fault_row(rows[k], k, plan, sample, (start - t0) / 1e9,
-                          (clock.now_ns() - t0) / 1e9, (start - deadline) / 1e6, exc.code)
+                          (now_ns() - t0) / 1e9, (start - deadline) / 1e6, exc.code)
                 done, slot = k + 1, slot + 1
-                row_queue.put(k)
+                put(k)
                 raise
-            end = clock.now_ns()
+            end = now_ns()
             lateness = start - deadline
             flags = sample.flags
             if clamped[k]:
@@ -121,18 +126,21 @@ def run_loop(
             if lateness > late_ns:
                 flags |= FLAG_LATE
             slot += 1
-            if end > t0 + round(slot * period_ns):
+            deadline = t0 + round(slot * period_ns)
+            if end > deadline:
                 # The work ran past the next deadline: the next tick takes the next free
                 # slot of the grid (skipping the missed ones) instead of bunching.
                 flags |= FLAG_OVERRUN
                 slot = math.ceil((end - t0) / period_ns)
+                deadline = t0 + round(slot * period_ns)
             # One assignment of the whole record, in protocol.columns.LOG_COLUMNS order
-            # (a field-by-field fill costs ~10× more per tick).
+            # (a field-by-field fill costs ~10× more per tick; the duty as a list, not an
+            # array, halves the cost of unpacking it).
             rows[k] = (k, (start - t0) / 1e9, (end - t0) / 1e9, *requested[k], *applied[k],
                        *duty, sample.hip_deg, sample.knee_deg, sample.treadmill_mm,
                        *sample.power_w, *sample.energy_j, lateness / 1e6, flags)
             done = k + 1
-            row_queue.put(k)
+            put(k)
     except RigFault as exc:
         state, fault_code, message = "faulted", exc.code, str(exc)
     except RigError as exc:
