@@ -342,12 +342,17 @@ def _folder_bytes(folder: Path) -> int:
 class RowWriter(threading.Thread):
     """Drains the loop's row queue and appends the finished rows to rows.bin.
 
-    Writes, flushes and fsyncs at least every FLUSH_INTERVAL_S, and after each flush checks
-    what an open file hides: that rows.bin still has a name (its folder was not removed)
-    and that its folder still takes writes (the summary goes there). On the first failure
-    it records `error` and calls `on_error` at once, so the run stops within a tick.
-    `written` is the number of rows on disk: written by this thread only, read by the
-    main thread (an int that only grows; a stale read under-counts).
+    Writes and flushes the rows as their indices arrive, and after each flush checks what
+    an open file hides: that rows.bin still has a name (its folder was not removed) and
+    that its folder still takes writes (the summary goes there). It fsyncs at least every
+    FLUSH_INTERVAL_S and once more after the last row, not at every flush: a flush puts
+    the rows where a crash of the daemon cannot lose them, an fsync where a power cut
+    cannot, and at one fsync per report (every 5 ms on the virtual clock, every tick at
+    78 Hz) the disk's latency and the kernel's time would be paid hundreds of times a
+    run. On the first failure it records `error` and calls `on_error` at once, so the
+    run stops within a tick. `written` is the number of rows in the file: written by
+    this thread only, read by the main thread (an int that only grows; a stale read
+    under-counts).
     """
 
     def __init__(self, journal: Journal, record: RunRecord, rows: np.ndarray,
@@ -367,6 +372,7 @@ class RowWriter(threading.Thread):
         try:
             with open(self.path, "ab") as fh:
                 finished = False
+                synced, synced_at = self.written, time.monotonic()
                 while not finished:
                     ready = self.written
                     try:
@@ -382,9 +388,12 @@ class RowWriter(threading.Thread):
                     if ready > self.written:
                         fh.write(self.rows[self.written:ready].tobytes())
                         fh.flush()
-                        os.fsync(fh.fileno())
                         self._check_still_there(fh)
                         self.written = ready
+                    now = time.monotonic()
+                    if self.written > synced and (finished or now - synced_at >= FLUSH_INTERVAL_S):
+                        os.fsync(fh.fileno())
+                        synced, synced_at = self.written, now
         except BaseException as exc:  # reported by the daemon in the run summary
             self.error = exc
             log.error("journal writer for %s failed: %s", self.record.run_id, exc)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import queue
 import shutil
 import time
 from pathlib import Path
@@ -10,7 +12,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pi_controller.journal import Journal, JournalError, MemoryCopy, RunRecord, summarise
+from pi_controller import journal as journal_module
+from pi_controller.journal import (
+    Journal,
+    JournalError,
+    MemoryCopy,
+    RowWriter,
+    RunRecord,
+    summarise,
+)
+from pi_controller.loop import DONE
 from protocol.columns import ROW_DTYPE, empty_rows
 from tests.fs import remount, tmpfs
 
@@ -124,3 +135,41 @@ def test_a_removed_journal_is_reported_and_never_recreated(tmp_path: Path) -> No
     with pytest.raises(JournalError, match="disappeared|cannot be written"):
         journal.check_writable()
     assert not root.exists()
+
+
+def test_the_row_writer_appends_every_report_and_fsyncs_at_its_own_pace(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    journal = Journal(tmp_path)
+    n = 400
+    meta = {"run_id": "paced", "created": time.time(), "activations_sha256": "x", "n_ticks": n}
+    record = journal.create("paced", meta, np.full((n, 3), 0.5))
+    rows = empty_rows(n)
+    rows["tick"] = np.arange(n)
+    synced_sizes: list[int] = []
+    real_fsync = os.fsync
+
+    def counting_fsync(fd: int) -> None:
+        real_fsync(fd)
+        synced_sizes.append(os.fstat(fd).st_size)
+
+    monkeypatch.setattr(journal_module.os, "fsync", counting_fsync)
+    row_queue: queue.SimpleQueue[int] = queue.SimpleQueue()
+    writer = RowWriter(journal, record, rows, row_queue, on_error=pytest.fail)
+    writer.start()
+    in_file = []
+    for k in range(n):  # a report per row, 2 ms apart: 0.8 s of reports
+        row_queue.put(k)
+        time.sleep(0.002)
+        if k == n // 2:
+            in_file.append(writer.written)
+    row_queue.put(DONE)
+    writer.join(5)
+    assert not writer.is_alive() and writer.error is None
+    assert writer.written == n
+    # Appended as reported: half-way through, the file was no more than a few reports behind.
+    assert in_file[0] >= n // 2 - 20
+    path = tmp_path / "runs" / "paced" / "rows.bin"
+    np.testing.assert_array_equal(np.fromfile(path, dtype=ROW_DTYPE)["tick"], np.arange(n))
+    # fsynced at least every 0.5 s and after the last row, not once per report.
+    assert 1 <= len(synced_sizes) <= 4, synced_sizes
+    assert synced_sizes[-1] == n * ROW_DTYPE.itemsize
