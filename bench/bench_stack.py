@@ -18,6 +18,9 @@ daemon's loop process.
 
 `over_physics` is the median over the repeats of physics time / stack time of the same
 repeat (neighbours in time, so a change of the machine's load hits both sides of a pair).
+On the shared development VM one pair's ratio ranges 0.66–1.05 within a minute (the
+host's speed drifts by ±20 % in seconds): with five pairs the median moved by ±0.05
+between runs, so the bench takes nine.
 
 Floor: the whole stack at least 0.85 of the physics-only speed, and at
 least 50× real time.
@@ -45,7 +48,7 @@ from sim_bridge.sim_rig import SimRig
 BENCH = "stack"
 RATE_HZ = 78.0
 BABBLE_S = 300.0
-REPEATS = 5
+REPEATS = 9
 WARMUP_TICKS = 78
 MIN_REAL_TIME = 50.0
 MIN_OVER_PHYSICS = 0.85
