@@ -80,8 +80,9 @@ class RigContract:
         rig.begin_run("contract-duty", acts, {}, RATE_HZ)
         for row in acts:
             rig.read()
-            duty = np.asarray(rig.drive(row))
-            assert duty.shape == (3,)
+            duty = rig.drive(row)
+            # An array, as Rig.drive promises: the loop unpacks it with tolist().
+            assert isinstance(duty, np.ndarray) and duty.shape == (3,)
             assert np.all((duty >= 0.0) & (duty <= 1.0))
         rig.idle(0.15)
         rig.end_run()
