@@ -18,7 +18,7 @@ daemon's loop process.
 
 `over_physics` is the median over the repeats of physics time / stack time of the same
 repeat (neighbours in time, so a change of the machine's load hits both sides of a pair).
-On the shared development VM one pair's ratio ranges 0.66–1.05 within a minute (the
+On the shared development VM one pair's ratio ranged 0.62–1.16 within an hour (the
 host's speed drifts by ±20 % in seconds): with five pairs the median moved by ±0.05
 between runs, so the bench takes nine.
 
