@@ -7,7 +7,7 @@ over `max_bytes`) for any garbage and never anything else.
 
 Copies of an array's bytes: the encoder copies them once, into the message. msgpack packs
 the message with a short placeholder for each array, and the arrays' headers and bytes
-are joined in at the placeholders (`_splice`). The decoder gets the payload from msgpack
+are joined in at the placeholders (`encode`). The decoder gets the payload from msgpack
 (one copy) and returns a read-only view on it when its raw bytes start at a multiple of
 the item size, else one more copy, also read-only. The encoder picks msgpack formats that
 put the raw bytes at a multiple of 8 into the payload (docs/protocol.md §2.2), so its own
