@@ -13,8 +13,8 @@ timed; then REPEATS timed runs, interleaved (physics, stack, physics, stack, ...
 progress says the run ends before the next poll, so the stack time includes a few ms of
 polling granularity. The daemon's loop runs in its own process
 (pi_controller/loop_process.py) with the rig, and hands the rows over through shared
-memory, a report every 5 ms: the physics side runs in this process, the stack's in the
-daemon's loop process.
+memory, a report every 20 ms on the virtual clock: the physics side runs in this
+process, the stack's in the daemon's loop process.
 
 `over_physics` is the median over the repeats of physics time / stack time of the same
 repeat (neighbours in time, so a change of the machine's load hits both sides of a pair).

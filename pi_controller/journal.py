@@ -347,8 +347,8 @@ class RowWriter(threading.Thread):
     that its folder still takes writes (the summary goes there). It fsyncs at least every
     FLUSH_INTERVAL_S and once more after the last row, not at every flush: a flush puts
     the rows where a crash of the daemon cannot lose them, an fsync where a power cut
-    cannot, and at one fsync per report (every 5 ms on the virtual clock, every tick at
-    78 Hz) the disk's latency and the kernel's time would be paid hundreds of times a
+    cannot, and at one fsync per report (every 20 ms on the virtual clock, every tick
+    at 78 Hz) the disk's latency and the kernel's time would be paid hundreds of times a
     run. On the first failure it records `error` and calls `on_error` at once, so the
     run stops within a tick. `written` is the number of rows in the file: written by
     this thread only, read by the main thread (an int that only grows; a stale read

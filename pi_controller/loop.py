@@ -37,6 +37,7 @@ from protocol.columns import (
     FLAG_OVERRUN,
     POWER,
     REQUESTED,
+    ROW_STRUCT,
 )
 
 log = logging.getLogger("g2p.loop")
@@ -72,7 +73,8 @@ def run_loop(
     stop: StopFlag,
     guard: SafetyGuard,
 ) -> LoopResult:
-    """Execute `plan` on `rig`, filling `rows` (len ≥ N) and queueing each finished index.
+    """Execute `plan` on `rig`, filling `rows` (a C-contiguous ROW_DTYPE array, len ≥ N)
+    and queueing each finished index.
 
     `stop` aborts between ticks (its wait is the wait for the next deadline). Returns
     after idling the outputs; puts DONE last.
@@ -100,6 +102,7 @@ def run_loop(
         # separates the stack's speed from the physics' (bench/bench_stack.py).
         now_ns, sleep_until = clock.now_ns, clock.sleep_until
         read, drive, check, put = rig.read, rig.drive, guard.check, row_queue.put
+        pack, row_bytes, size = ROW_STRUCT.pack_into, rows.data.cast("B"), ROW_STRUCT.size
         deadline = t0
         for k in range(n):
             if sleep_until(deadline, stop):  # True once a stop is requested
@@ -133,12 +136,12 @@ def run_loop(
                 flags |= FLAG_OVERRUN
                 slot = math.ceil((end - t0) / period_ns)
                 deadline = t0 + round(slot * period_ns)
-            # One assignment of the whole record, in protocol.columns.LOG_COLUMNS order
-            # (a field-by-field fill costs ~10× more per tick; the duty as a list, not an
+            # The whole record in one call, in protocol.columns.LOG_COLUMNS order (a
+            # field-by-field fill costs ~10× more per tick; the duty as a list, not an
             # array, halves the cost of unpacking it).
-            rows[k] = (k, (start - t0) / 1e9, (end - t0) / 1e9, *requested[k], *applied[k],
-                       *duty, sample.hip_deg, sample.knee_deg, sample.treadmill_mm,
-                       *sample.power_w, *sample.energy_j, lateness / 1e6, flags)
+            pack(row_bytes, k * size, k, (start - t0) / 1e9, (end - t0) / 1e9, *requested[k],
+                 *applied[k], *duty, sample.hip_deg, sample.knee_deg, sample.treadmill_mm,
+                 *sample.power_w, *sample.energy_j, lateness / 1e6, flags)
             done = k + 1
             put(k)
     except RigFault as exc:

@@ -26,8 +26,10 @@ Between the two:
                       ("error", error) instead of ("ok", None) when a command raised
 
   `("rows", n)` (n rows of the run are written) goes at most every PROGRESS_S of wall
-  time, so a simulated rig on the virtual clock sends a few hundred a second, not one
-  per row; the pipe's write is also what makes the rows visible to the server.
+  time on the real clock (every tick at 78 Hz) and every VIRTUAL_PROGRESS_S on the
+  virtual clock, where a simulated rig writes ~10,000 rows a second and the reports are
+  for the journal and progress, not for watching it move; the pipe's write is also what
+  makes the rows visible to the server.
 
 Failure modes. The loop process dies: the server's reader thread sees the pipe close
 at once, ends the run `faulted` (`loop_died`, rows kept up to the last report) and the
@@ -47,6 +49,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import queue
+import select
 import signal
 import threading
 import time
@@ -73,9 +76,13 @@ from protocol.columns import ROW_DTYPE
 log = logging.getLogger("g2p.loop_process")
 
 PROGRESS_S = 0.005  #: shortest wall time between two ("rows", n) reports, s
-#: shortest wall time between two looks at the pipe outside a wait, s (a look is a system
-#: call, ~5 µs here: on the virtual clock, where ticks never wait, it is a third of the
-#: loop's own cost per tick; on the real clock every tick waits, and the wait looks)
+#: the same on the virtual clock, s. Each report wakes the server, whose threads then
+#: compete with the loop on a 2-core machine: 50 reports a second instead of 200 took
+#: the loop's cost per ~0.1 ms simulated tick from 8.3 to 7.4 µs (side by side, one process).
+VIRTUAL_PROGRESS_S = 0.02
+#: shortest wall time between two looks at the pipe outside a wait, s (on the virtual clock,
+#: where ticks never wait, a look every tick would be a system call every ~0.1 ms; on the
+#: real clock every tick waits, and the wait looks)
 POLL_S = 0.001
 START_TIMEOUT_S = 60.0  #: how long the server waits for a new loop process to be ready, s
 REPLY_TIMEOUT_S = 10.0  #: how long the server waits for the answer to a command, s
@@ -132,6 +139,13 @@ class CommandStop:
         self.signalled = signalled
         self.kind: str | None = None
         self._looked_at = 0.0
+        # One poll object for the run, not `conn.poll`, which builds, fills and closes a
+        # selector on every call: ~3 µs warm against ~0.3 µs for one poll(2), and between
+        # the sim rig's physics steps a look every POLL_S cost the loop ~4 µs per ~0.1 ms
+        # tick (measured side by side in one process). POLLHUP (the server gone) is
+        # reported whatever the mask.
+        self._poll = select.poll()
+        self._poll.register(conn.fileno(), select.POLLIN)
 
     def is_set(self) -> bool:
         if self.kind is None:
@@ -141,12 +155,16 @@ class CommandStop:
                 now = time.monotonic()
                 if now - self._looked_at >= POLL_S:
                     self._looked_at = now
-                    if self.conn.poll():
+                    if self._poll.poll(0):
                         self._take()
         return self.kind is not None
 
     def wait(self, timeout: float | None = None) -> bool:
-        if self.kind is None and not self.signalled.is_set() and self.conn.poll(timeout):
+        """Wait up to `timeout` s (None: until a command) for a stop; True once set. poll(2)
+        counts whole milliseconds: the wait is rounded up to the next one, as
+        `Connection.poll` rounds it."""
+        wait_ms = None if timeout is None else max(0.0, timeout) * 1e3
+        if self.kind is None and not self.signalled.is_set() and self._poll.poll(wait_ms):
             self._take()
         return self.is_set()
 
@@ -163,10 +181,12 @@ class CommandStop:
 
 
 class ProgressSink:
-    """The loop's RowSink in the loop process: reports ("rows", n) at most every PROGRESS_S."""
+    """The loop's RowSink in the loop process: reports ("rows", n) at most every
+    `interval_s` of wall time."""
 
-    def __init__(self, conn: Connection) -> None:
+    def __init__(self, conn: Connection, interval_s: float) -> None:
         self.conn = conn
+        self.interval_s = interval_s
         self.rows = 0
         self._sent_at = 0.0
 
@@ -175,7 +195,7 @@ class ProgressSink:
             return  # the ("ended", result) report carries the final count
         self.rows = item + 1
         now = time.monotonic()
-        if now - self._sent_at >= PROGRESS_S:
+        if now - self._sent_at >= self.interval_s:
             self.conn.send(("rows", self.rows))
             self._sent_at = now
 
@@ -206,7 +226,7 @@ def _run(rig: Rig, clock: Clock, spec: LoopSpec, conn: Connection, rows: np.ndar
          plan: RunPlan, signalled: threading.Event) -> str | None:
     """One run; returns the stop kind that ended it (None: it ran to its end or faulted)."""
     stop = CommandStop(conn, signalled)
-    sink = ProgressSink(conn)
+    sink = ProgressSink(conn, PROGRESS_S if spec.clock == "real" else VIRTUAL_PROGRESS_S)
     with GcPaused(spec.realtime):
         try:
             result = run_loop(rig, clock, plan, rows, sink, stop, SafetyGuard(spec.safety))

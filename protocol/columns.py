@@ -7,6 +7,8 @@ run's first tick; activations and duties are fractions in [0, 1].
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 
 MOTORS = ("m0", "m1", "m2")
@@ -32,6 +34,12 @@ COLUMN_NAMES: tuple[str, ...] = tuple(name for name, _, _ in LOG_COLUMNS)
 
 #: numpy structured dtype of one row, as stored in the journal's rows.bin.
 ROW_DTYPE = np.dtype([(name, dtype) for name, dtype, _ in LOG_COLUMNS])
+
+#: the same row as a `struct.Struct` (packed, little-endian, as ROW_DTYPE): the loop writes
+#: a row's Python values with one `pack_into`, ~0.4 µs against ~0.9 µs for assigning a
+#: tuple to a structured array's element.
+ROW_STRUCT = struct.Struct("<" + "".join({"<u4": "I", "<f8": "d"}[dtype]
+                                         for _, dtype, _ in LOG_COLUMNS))
 
 REQUESTED = tuple(f"req_{m}" for m in MOTORS)
 APPLIED = tuple(f"act_{m}" for m in MOTORS)
