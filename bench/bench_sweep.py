@@ -2,12 +2,14 @@
 
 (a) Speed-up from 1 to 2 workers: the same small sweep (SMALL_RUNS short sessions, seeds
     SEED…, each against its own simulated daemon) run by `g2p sweep treadmill` with
-    `--workers 1` and with `--workers 2`, one after the other in this run; the figure is
-    the ratio of the sweeps' own wall times (`sweep_wall_s`: from the pool's start to the
-    last run's end). Floor: ≥ 1.7×. The load average before and after is in the row:
-    other processes on the cores lower it; so does each worker's start (a fresh interpreter
-    importing torch and scipy, then its first daemon), paid once by each worker in
-    parallel and so not halved: `worker_start_s` says how long it took.
+    `--workers 1` and with `--workers 2`, side by side in PAIRS pairs (1 then 2, 2 then 1,
+    ...); the figure is the median over the pairs of the ratio of the sweeps' own wall
+    times (`sweep_wall_s`: from the pool's start to the last run's end). One pair's ratio
+    ranged 1.64–1.88 between runs of the bench on the shared 2-core VM. Floor: ≥ 1.7×.
+    The load average before and after is in the row: other processes on the cores lower
+    it; so does each worker's start (a fresh interpreter importing torch and scipy, then
+    its first daemon), paid once by each worker in parallel and so not halved:
+    `worker_start_s` says how long it took.
 (b) One session's cost, split from its events and summary (the 1-worker sweep's first
     run): babbling (the babble run), training (the babble-only map and every refinement),
     attempts (their runs), and I/O and the rest (fetching logs, writing the session's
@@ -39,6 +41,7 @@ BENCH = "sweep"
 ENABLE = "G2P_BENCH_SWEEP"
 RUNS, SEED = 15, 101
 SMALL_RUNS = 8
+PAIRS = 3
 #: Settings of the small sweep's sessions: 30 s of babbling and five attempts, every session
 #: alike (a threshold none reaches), so that no run outlasts the others.
 SMALL_SETTINGS = ("--babble-s", "30", "--max-explore", "5", "--exploit", "0",
@@ -100,32 +103,42 @@ def small_sweep_rows() -> list[dict[str, Any]]:
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as name:
         tmp = Path(name)
-        walls, numbers = {}, {}
-        for workers in (1, 2):
-            walls[workers], numbers[workers] = run_sweep(
-                tmp / f"w{workers}", SMALL_RUNS, [*SMALL_SETTINGS, "--workers", str(workers)])
-        starts = {w: worker_start_s(tmp / f"w{w}") for w in (1, 2)}
-        first = numbers[1]["per_run"][0]
-        cost = session_cost(tmp / "w1" / "runs" / first["session"], float(first["wall_s"]))
+        walls: dict[int, list[float]] = {1: [], 2: []}
+        numbers: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
+        starts: dict[int, list[float]] = {1: [], 2: []}
+        for i in range(PAIRS):
+            for workers in ((1, 2) if i % 2 == 0 else (2, 1)):
+                out = tmp / f"w{workers}-{i}"
+                wall, result = run_sweep(out, SMALL_RUNS,
+                                         [*SMALL_SETTINGS, "--workers", str(workers)])
+                walls[workers].append(wall)
+                numbers[workers].append(result)
+                starts[workers].append(worker_start_s(out))
+        first = numbers[1][0]["per_run"][0]
+        cost = session_cost(tmp / "w1-0" / "runs" / first["session"], float(first["wall_s"]))
         daemon = daemon_start_times(tmp)
-    sweep_s = {w: float(numbers[w]["sweep_wall_s"]) for w in (1, 2)}
-    speedup = sweep_s[1] / sweep_s[2]
-    same = [r["best_reward_mm"] for r in numbers[1]["per_run"]] == \
-        [r["best_reward_mm"] for r in numbers[2]["per_run"]]
+    sweep_s = {w: [float(n["sweep_wall_s"]) for n in numbers[w]] for w in (1, 2)}
+    per_pair = [one / two for one, two in zip(sweep_s[1], sweep_s[2], strict=True)]
+    speedup = statistics.median(per_pair)
+    rewards = {w: [[r["best_reward_mm"] for r in n["per_run"]] for n in numbers[w]] for w in (1, 2)}
+    same = all(r == rewards[1][0] for r in rewards[1] + rewards[2])
     return [
-        row(BENCH, f"sweep_{SMALL_RUNS}_runs_1_worker", [sweep_s[1]], command_wall_s=walls[1],
-            worker_start_s=round(starts[1], 2)),
-        row(BENCH, f"sweep_{SMALL_RUNS}_runs_2_workers", [sweep_s[2]], command_wall_s=walls[2],
-            speedup_vs_peer=round(speedup, 2), same_results=same,
-            worker_start_s=round(starts[2], 2),
-            run_wall_s=[round(float(r["wall_s"]), 2) for r in numbers[2]["per_run"]],
+        row(BENCH, f"sweep_{SMALL_RUNS}_runs_1_worker", sweep_s[1],
+            command_wall_s=statistics.median(walls[1]),
+            worker_start_s=round(statistics.median(starts[1]), 2)),
+        row(BENCH, f"sweep_{SMALL_RUNS}_runs_2_workers", sweep_s[2],
+            command_wall_s=statistics.median(walls[2]),
+            speedup_vs_peer=round(speedup, 2), speedup_per_pair=[round(x, 2) for x in per_pair],
+            same_results=same, worker_start_s=round(statistics.median(starts[2]), 2),
+            run_wall_s=[round(float(r["wall_s"]), 2) for r in numbers[2][0]["per_run"]],
             load_before=[round(x, 2) for x in load_before],
             load_after=[round(x, 2) for x in os.getloadavg()],
             floor_met=speedup >= MIN_SPEEDUP,
-            floor=f"2 workers ≥ {MIN_SPEEDUP}× faster than 1 on the same {SMALL_RUNS} sessions"),
+            floor=f"2 workers ≥ {MIN_SPEEDUP}× faster than 1 on the same {SMALL_RUNS} sessions "
+                  f"(median of {PAIRS} pairs)", interleaved=True, repeats=PAIRS),
         row(BENCH, "one_session_cost", [float(first["wall_s"])],
             **{k: round(v, 3) for k, v in cost.items()},
-            sweep_s_per_session_1_worker=round(sweep_s[1] / SMALL_RUNS, 3)),
+            sweep_s_per_session_1_worker=round(statistics.median(sweep_s[1]) / SMALL_RUNS, 3)),
         row(BENCH, "sim_daemon_start", daemon, per_session="paid once by every session of a sweep"),
     ]
 
