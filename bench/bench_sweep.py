@@ -5,11 +5,12 @@
     `--workers 1` and with `--workers 2`, side by side in PAIRS pairs (1 then 2, 2 then 1,
     ...); the figure is the median over the pairs of the ratio of the sweeps' own wall
     times (`sweep_wall_s`: from the pool's start to the last run's end). One pair's ratio
-    ranged 1.64–1.88 between runs of the bench on the shared 2-core VM. Floor: ≥ 1.7×.
-    The load average before and after is in the row: other processes on the cores lower
-    it; so does each worker's start (a fresh interpreter importing torch and scipy, then
-    its first daemon), paid once by each worker in parallel and so not halved:
-    `worker_start_s` says how long it took.
+    ranged 1.5–1.88 on the shared 2-core VM. Floor: ≥ 1.7×. The load average before and
+    after is in the row: other processes on the cores lower it; so does what each worker
+    pays once, in parallel and so not halved: its start (a fresh interpreter, then its
+    first daemon: `worker_start_s`) and its first session's imports of scipy and torch,
+    ~2 s together. With 8 sessions that capped the speed-up near 1.86, with 12 near 1.9;
+    in a sweep of docs/results.md's size (15 sessions of 5-minute babbling) it is noise.
 (b) One session's cost, split from its events and summary (the 1-worker sweep's first
     run): babbling (the babble run), training (the babble-only map and every refinement),
     attempts (their runs), and I/O and the rest (fetching logs, writing the session's
@@ -40,7 +41,7 @@ from host_learner.local_daemon import KeySet, LocalDaemon
 BENCH = "sweep"
 ENABLE = "G2P_BENCH_SWEEP"
 RUNS, SEED = 15, 101
-SMALL_RUNS = 8
+SMALL_RUNS = 12
 PAIRS = 3
 #: Settings of the small sweep's sessions: 30 s of babbling and five attempts, every session
 #: alike (a threshold none reaches), so that no run outlasts the others.
