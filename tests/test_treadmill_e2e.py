@@ -145,8 +145,12 @@ def test_killed_host_resumes_to_the_same_final_state(tmp_path: Path) -> None:
 
 def test_a_babble_session_is_reused_with_its_pairing(sim: LocalDaemon, tmp_path: Path) -> None:
     source = tmp_path / "bab"
-    subprocess.run(g2p("babble", *rig_args(sim), "--session", str(source), *BABBLE_SHORT, "--lag-ticks", "1"),
-                   check=True, timeout=120, capture_output=True)
+    out = subprocess.run(g2p("babble", *rig_args(sim), "--session", str(source), *BABBLE_SHORT,
+                             "--lag-ticks", "1", "--json"),
+                         check=True, timeout=120, capture_output=True, text=True)
+    babbled = json.loads(out.stdout)  # --json: one object on stdout and nothing else
+    assert babbled["session"] == str(source.resolve()) and babbled["report"] is None
+    assert babbled["summary"]["attempts"] == 0 and babbled["summary"]["phase"] == "babble"
     refused = tmp_path / "other-lag"
     out = subprocess.run(g2p("treadmill", *rig_args(sim), "--session", str(refused),
                              "--babble-session", str(source), "--lag-ticks", "2", *SHORT),
@@ -155,9 +159,12 @@ def test_a_babble_session_is_reused_with_its_pairing(sim: LocalDaemon, tmp_path:
     assert len(out.stderr.strip().splitlines()) == 1 and not refused.exists()
     reuse = tmp_path / "reuse"
     out = subprocess.run(g2p("treadmill", *rig_args(sim), "--session", str(reuse),
-                             "--babble-session", str(source), *SHORT),
+                             "--babble-session", str(source), *SHORT, "--json"),
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
+    done = json.loads(out.stdout)
+    assert done["state"] == "finished" and done["summary"]["attempts"] == 4
+    assert Path(done["report"]).is_file() and done["session"] == str(reuse.resolve())
     assert json.loads((reuse / "session.json").read_text())["config"]["lag_ticks"] == 1
     events = Session.open(reuse).events()
     assert [e["kind"] for e in events[:2]] == ["babble_run", "babble_map"]

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from host_learner.client import RigClient
-from host_learner.commands.treadmill import add_session_args, run_session, session_report
+from host_learner.commands.treadmill import add_session_args, print_outcome, run_session
 from host_learner.local_daemon import KeySet, LocalDaemon
 from host_learner.progress import Reporter
 from host_learner.treadmill_session import default_root
@@ -55,6 +55,5 @@ def run(args: argparse.Namespace) -> int:
             reporter.line(f"daemon at {daemon.endpoint} (CURVE on)")
             with RigClient(daemon.endpoint, keys.client_keys()) as client:
                 session = run_session(client, args, reporter)
-    print(f"session: {session.root.resolve()}  ({time.monotonic() - t0:.0f} s)")
-    print(f"report: {session_report(session.root).resolve()}")
+    print_outcome(args, session, wall_s=round(time.monotonic() - t0, 1))
     return 0

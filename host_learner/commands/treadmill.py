@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import secrets
 from dataclasses import replace
 from pathlib import Path
@@ -47,6 +48,10 @@ def add_session_args(parser: argparse.ArgumentParser, *, search: bool = True,
                         help="resume even if the daemon's rig config has changed")
     parser.add_argument("--babble-session", type=Path,
                         help="reuse the babbling run and map of this session")
+    parser.add_argument("--json", action="store_true",
+                        help="at the end print one JSON object (session, report, state and the "
+                             "summary `g2p show --json` gives) instead of the closing lines; "
+                             "progress still goes to stderr")
     add_search_args(parser, search=search)
 
 
@@ -113,10 +118,27 @@ def cycle_from_args(args: argparse.Namespace, base: CycleShape | None = None) ->
 def run(args: argparse.Namespace) -> int:
     with connect(args) as client:
         session = run_session(client, args, Reporter(quiet=args.quiet))
-    print(f"session: {session.root}")
-    if not args.babble_only:
-        print(f"report: {session_report(session.root)}")
+    print_outcome(args, session)
     return 0
+
+
+def print_outcome(args: argparse.Namespace, session: Session, wall_s: float | None = None) -> None:
+    """The closing lines on stdout (the session folder, the report page a search writes, and
+    `wall_s`, s, if given), or with --json one object holding them and the summary."""
+    report = None if args.babble_only else session_report(session.root).resolve()
+    root = session.root.resolve()
+    if args.json:
+        from host_learner.report.summary import treadmill_summary
+        from host_learner.session_index import state_of
+
+        summary = treadmill_summary(session)
+        print(json.dumps({"session": str(root), "report": None if report is None else str(report),
+                          "state": state_of(summary), "wall_s": wall_s, "summary": summary},
+                         sort_keys=True))
+        return
+    print(f"session: {root}" + ("" if wall_s is None else f"  ({wall_s:.0f} s)"))
+    if report is not None:
+        print(f"report: {report}")
 
 
 def session_report(root: Path) -> Path:
