@@ -27,44 +27,81 @@ class Command(NamedTuple):
     name: str
     module: str  #: the module under host_learner/commands/ whose `register` adds it
     help: str
+    group: str  #: its heading in `g2p --help` (GROUPS)
+    listed: bool = True  #: False: an old name kept working, not shown in `g2p --help`
 
 
-#: Every subcommand, in the order of `g2p --help` (the rig, experiments, analysis, bring-up).
-#: A new command is one line here plus a module with `register(subparsers)`, which adds the
-#: command's parser without a `help=` (it comes from this table). Only the module of the
-#: command being run is imported, so `g2p --help` and every other command start fast.
+#: The headings of `g2p --help`, in order.
+GROUPS = ("the rig", "experiments", "sessions and maps")
+
+#: Every subcommand, in the order of `g2p --help` within its group. A new command is one
+#: line here plus a module with `register(subparsers)`, which adds the command's parser
+#: without a `help=` (it comes from this table). Only the module of the command being run
+#: is imported, so `g2p --help` and every other command start fast. `track` and `perturb`
+#: are movements in the air, `g2p air track` and `g2p air perturb`; their old top-level
+#: names still work.
 COMMANDS: tuple[Command, ...] = (
-    Command("keys", "keys", "CURVE keys of this host"),
-    Command("status", "status", "the daemon's identity, state and runs"),
-    Command("abort", "stop", "stop the run in progress"),
-    Command("estop", "stop", "latch the e-stop: stop any run, outputs off, refuse new runs"),
-    Command("clear-estop", "stop", "unlatch the e-stop (outputs stay off until the next run)"),
-    Command("monitor", "monitor", "live view of the telemetry stream"),
-    Command("demo", "demo", "simulated daemon + a full treadmill session"),
-    Command("sim", "sim", "a simulated daemon with keys, for every other command, until Ctrl-C"),
-    Command("babble", "treadmill", "babble and train the babble-only map"),
-    Command("treadmill", "treadmill", "babble, then search for treadmill propulsion"),
-    Command("sweep", "sweep", "many treadmill sessions on simulated rigs"),
-    Command("air", "air", "movements in the air: Task A, Task B, coverage"),
-    Command("track", "track", "point-to-point and non-cyclical tracking in the air"),
-    Command("perturb", "perturb", "strike the limb mid-movement: return time and Floquet "
-                                  "multipliers"),
-    Command("reward-survey", "survey", "reward of random features, fixed map"),
-    Command("sessions", "sessions", "list sessions and their headline numbers"),
-    Command("show", "show", "print one session's attempt table"),
-    Command("report", "report", "figures and an HTML page of a session or sweep"),
-    Command("replay", "replay", "re-run the learner over a recorded session"),
-    Command("export", "export", "write a session's or a run's logs, or a map, in an open format"),
-    Command("train-map", "train_map", "train an inverse map (kinematics → activations) and report "
-                                      "its errors"),
+    Command("sim", "sim", "a simulated daemon with keys, for every other command, until Ctrl-C",
+            "the rig"),
+    Command("keys", "keys", "CURVE keys of this host", "the rig"),
+    Command("status", "status", "the daemon's identity, state and runs", "the rig"),
+    Command("monitor", "monitor", "live view of the telemetry stream", "the rig"),
+    Command("abort", "stop", "stop the run in progress", "the rig"),
+    Command("estop", "stop", "latch the e-stop: stop any run, outputs off, refuse new runs",
+            "the rig"),
+    Command("clear-estop", "stop", "unlatch the e-stop (outputs stay off until the next run)",
+            "the rig"),
+    Command("calibrate", "calibrate", "zero the joints, check directions, find limits", "the rig"),
+    Command("jog", "jog", "drive the activations from the keyboard", "the rig"),
+    Command("demo", "demo", "simulated daemon + a full treadmill session", "experiments"),
+    Command("babble", "treadmill", "babble and train the babble-only map", "experiments"),
+    Command("treadmill", "treadmill", "babble, then search for treadmill propulsion",
+            "experiments"),
+    Command("air", "air", "movements in the air: Task A, Task B, coverage, tracking, strikes",
+            "experiments"),
+    Command("sweep", "sweep", "many treadmill sessions on simulated rigs", "experiments"),
+    Command("reward-survey", "survey", "reward of random features, fixed map", "experiments"),
+    Command("track", "track", "= g2p air track", "experiments", listed=False),
+    Command("perturb", "perturb", "= g2p air perturb", "experiments", listed=False),
+    Command("sessions", "sessions", "list sessions and their headline numbers",
+            "sessions and maps"),
+    Command("show", "show", "print one session's attempt table", "sessions and maps"),
+    Command("report", "report", "figures and an HTML page of a session or sweep",
+            "sessions and maps"),
+    Command("replay", "replay", "re-run the learner over a recorded session", "sessions and maps"),
+    Command("export", "export", "write a session's or a run's logs, or a map, in an open format",
+            "sessions and maps"),
     Command("lag-scan", "lag_scan", "measure the activation-to-kinematics lag from a session's "
-                                    "attempts"),
-    Command("calibrate", "calibrate", "zero the joints, check directions, find limits"),
-    Command("jog", "jog", "drive the activations from the keyboard"),
+                                    "attempts", "sessions and maps"),
+    Command("train-map", "train_map", "train an inverse map (kinematics → activations) and report "
+                                      "its errors", "sessions and maps"),
 )
 
 
-class _Subcommands:
+class _GroupedHelp(OneLineParser):
+    """The top-level parser: `g2p --help` lists the commands under GROUPS' headings."""
+
+    def format_help(self) -> str:
+        formatter = self._get_formatter()
+        formatter.add_usage(self.usage, self._actions, self._mutually_exclusive_groups)
+        formatter.add_text(self.description)
+        for group in GROUPS:
+            formatter.start_section(group)
+            for c in COMMANDS:
+                if c.group == group and c.listed:
+                    formatter.add_argument(argparse.Action([], dest=c.name, help=c.help,
+                                                           metavar=c.name))
+            formatter.end_section()
+        formatter.start_section("options")
+        formatter.add_arguments(a for a in self._actions
+                                if a.option_strings and a.help is not argparse.SUPPRESS)
+        formatter.end_section()
+        formatter.add_text("`g2p COMMAND --help` for a command's options; `--debug` anywhere "
+                           "shows tracebacks.")
+        return formatter.format_help()
+
+
+class Subcommands:
     """The subparsers action as a command module sees it: `add_parser` takes the command's
     help from COMMANDS and adds only the commands being built in full."""
 
@@ -80,10 +117,11 @@ class _Subcommands:
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The `g2p` parser: every subcommand in full, or only `command` in full and the others
     as their help line (so that only `command`'s module is imported)."""
-    parser = OneLineParser(prog="g2p", description=DESCRIPTION)
+    parser = _GroupedHelp(prog="g2p", description=DESCRIPTION)
     parser.add_argument("--version", action=VersionAction)
     parser.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
-    action = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    action = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                   parser_class=OneLineParser)
     chosen = next((c.module for c in COMMANDS if c.name == command), None)
     registered: set[str] = set()
     for entry in COMMANDS:
@@ -93,8 +131,17 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
             registered.add(entry.module)
             module = importlib.import_module(f"host_learner.commands.{entry.module}")
             helps = {c.name: c.help for c in COMMANDS if c.module == entry.module}
-            module.register(_Subcommands(action, helps))
+            module.register(Subcommands(action, helps))
     return parser
+
+
+def debug_first(words: list[str]) -> list[str]:
+    """`--debug` moved to the front wherever it was given (before any `--`), so that it
+    works after the command too (`g2p treadmill … --debug`)."""
+    end = words.index("--") if "--" in words else len(words)
+    if "--debug" not in words[:end]:
+        return words
+    return ["--debug", *(w for w in words[:end] if w != "--debug"), *words[end:]]
 
 
 def command_word(words: Sequence[str]) -> str | None:
@@ -138,7 +185,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     (`RigClient.run`); a command that can be continued prints the command that does it
     (`args.resume_command`, set once it knows its session).
     """
-    words = list(sys.argv[1:] if argv is None else argv)
+    words = debug_first(list(sys.argv[1:] if argv is None else argv))
     args = build_parser(command_word(words) or "").parse_args(words)
     from protocol.endpoints import EndpointError  # the command's module has imported both
     from protocol.keys import KeyFileError

@@ -72,9 +72,9 @@ class SweepPlan:
                         self.settings, self.rig, report) for i in range(self.runs)]
 
 
-def open_sweep(root: Path, plan: SweepPlan, *, force: bool = False) -> bool:
+def open_sweep(root: Path, plan: SweepPlan, *, allow_changed: bool = False) -> bool:
     """Check that `root` can hold `plan`; returns True if it is a sweep to resume. A sweep
-    begun at another commit of the code is refused unless `force` (its runs so far would
+    begun at another commit of the code is refused unless `allow_changed` (its runs so far would
     not be comparable with the rest). Creates nothing (`create_sweep` does, once every
     check has passed)."""
     path = root / SWEEP_NAME
@@ -89,10 +89,10 @@ def open_sweep(root: Path, plan: SweepPlan, *, force: bool = False) -> bool:
     asked = json.loads(json.dumps(plan.to_dict()))  # the same JSON types as the recorded one
     began, now = (recorded.pop("code", None) or {}).get("commit"), plan.code.get("commit")
     asked.pop("code")
-    if began and now and began != now and not force:
+    if began and now and began != now and not allow_changed:
         raise SweepError(f"{root} was begun at commit {began[:12]} and this is {now[:12]}: its runs "
-                         "so far would not compare with the rest; use a new --out, or --force to "
-                         "resume it anyway")
+                         "so far would not compare with the rest; use a new --out, or "
+                         "--allow-changed to resume it anyway")
     for one in (recorded, asked):  # rig values compared as the daemon reads them: "3" == 3.0
         if isinstance(one.get("rig"), dict):  # (sweeps before --rig-param recorded numbers)
             one["rig"] = {k: typed_value(str(v)) for k, v in one["rig"].items()}

@@ -43,7 +43,7 @@ def _run_session(spec: RunSpec, root: Path) -> None:
             hello = client.hello()
             if (root / SESSION_NAME).is_file():
                 session = Session.open(root)
-                check_resumable(session, hello, force=False)
+                check_resumable(session, hello, allow_changed=False)
             else:
                 _clear_unstarted(root)
                 session = Session.create(root, config=spec.settings, seed=spec.seed, hello=hello)

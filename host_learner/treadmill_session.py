@@ -11,6 +11,7 @@ from typing import Any
 
 from host_learner.errors import LearnerError
 from host_learner.recording import base_run_id
+from host_learner.rig_defaults import with_rig_lag
 from host_learner.session import Session, SessionError
 from host_learner.treadmill_config import TreadmillConfig
 from host_learner.user_config import sessions_root
@@ -30,7 +31,7 @@ class SessionRequest:
     config: TreadmillConfig  #: the settings of a new session (a resumed one keeps its own)
     seed: int  #: the seed of a new session
     resume: bool = False
-    force: bool = False  #: resume (or reuse a babble) even if the rig's config hash changed
+    allow_changed: bool = False  #: resume (or reuse a babble) even if the rig's config hash changed
     babble_session: Path | None = None  #: reuse this session's babble and map 0
     lag_ticks: int | None = None  #: the lag asked for explicitly (None: not given)
     kind: str = "treadmill"  #: "babble" for `g2p babble`: a babble and map 0, no search
@@ -53,14 +54,16 @@ def open_treadmill_session(request: SessionRequest,
             use = (f"; reuse its babble with g2p {request.kind} --babble-session {root}"
                    if session.kind == "babble" else "; resume it with its own command")
             raise SessionError(f"{root} is a {session.kind} session, not {request.kind}{use}")
-        check_resumable(session, hello, force=request.force)
+        check_resumable(session, hello, allow_changed=request.allow_changed)
         config = TreadmillConfig.from_dict(session.meta["config"])
         check_lag(request.lag_ticks, session, config.lag_ticks)
         return session, config
-    config = request.config
+    config = with_rig_lag(request.config, hello, given=request.lag_ticks is not None,
+                          profile=request.config.profile)
     source = None
     if request.babble_session is not None:
-        source, source_config = babble_source(request.babble_session, hello, force=request.force)
+        source, source_config = babble_source(request.babble_session, hello,
+                                              allow_changed=request.allow_changed)
         check_lag(request.lag_ticks, source, source_config.lag_ticks)
         config = replace(config, lag_ticks=source_config.lag_ticks, babble_s=source_config.babble_s)
     recorded = config.to_dict() | ({"kind": "babble"} if request.kind == "babble" else {})
@@ -83,26 +86,26 @@ def check_session_name(root: Path, longest: int = MAX_SESSION_NAME) -> None:
 
 
 def babble_source(path: Path, hello: dict[str, Any], *,
-                  force: bool) -> tuple[Session, TreadmillConfig]:
+                  allow_changed: bool) -> tuple[Session, TreadmillConfig]:
     """The session whose babble and map 0 a new session reuses (`--babble-session`), checked
-    (the same rig config unless `force`, its babble files whole), and its settings as they
+    (the same rig config unless `allow_changed`, its babble files whole), and its settings as they
     read back: the new session keeps their lag, on which map 0 was trained, and babble
     length."""
     source = Session.open(path)
-    check_resumable(source, hello, force=force)
+    check_resumable(source, hello, allow_changed=allow_changed)
     babble_events(source)
     return source, TreadmillConfig.from_dict(source.meta["config"])
 
 
-def check_resumable(session: Session, hello: dict[str, Any], *, force: bool) -> None:
-    """Refuse to resume against a daemon whose rig config differs (unless forced)."""
+def check_resumable(session: Session, hello: dict[str, Any], *, allow_changed: bool) -> None:
+    """Refuse to resume against a daemon whose rig config differs (unless `allow_changed`)."""
     was = session.meta["hello"].get("rig_config_hash")
     now = hello.get("rig_config_hash")
-    if was != now and not force:
+    if was != now and not allow_changed:
         raise SessionError(
             f"{session.root}: recorded against rig {session.meta['hello'].get('rig')} config "
             f"{str(was)[:12]}, the daemon now has {hello.get('rig')} config {str(now)[:12]} "
-            "(use --force to resume anyway)")
+            "(use --allow-changed to resume anyway)")
 
 
 def check_lag(asked: int | None, session: Session, recorded: int) -> None:

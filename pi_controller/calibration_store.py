@@ -10,6 +10,8 @@ its loaded config: the new one applies at the next start.
 Zeroing and direction live in the hardware rig's `[rig.encoders.<joint>]` tables
 (`offset_deg`, `direction`); other rigs have no encoder calibration, so for them only
 the soft limits (`[safety] hip_deg`, `knee_deg`) are written and the reply says so.
+Bring-up's other measurements, the lag and the range reached, go into `[calibration]`
+(pi_controller/rig_calibration.py) for the host's experiments.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import tomlkit
 
 from pi_controller.config import load_config
 from pi_controller.errors import RigError
+from pi_controller.rig_calibration import MAX_LAG_TICKS
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.files import write_atomic
 
@@ -49,11 +52,13 @@ def _joint_map(body: dict[str, Any], name: str) -> dict[str, Any] | None:
 def plan_calibration(document: Any, body: dict[str, Any]) -> dict[str, Any]:
     """Change `document` (a tomlkit document of the config) in place; return what was written."""
     zero = _joint_map(body, "zero_deg")
-    flip = _joint_map(body, "flip") or {j: False for j in JOINTS}
+    flip = _joint_map(body, "flip")
     limits = _joint_map(body, "limits_deg")
-    if zero is None:
-        raise ProtocolError(ErrorCode.BAD_MESSAGE, "write_calibration: missing required field 'zero_deg'")
-    zero_deg = {j: _number(zero[j], f"zero_deg.{j}") for j in JOINTS}
+    reached = _joint_map(body, "range_deg")
+    if zero is None and flip is not None:
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, "write_calibration: flip needs zero_deg")
+    flip = flip or {j: False for j in JOINTS}
+    zero_deg = {j: _number(zero[j], f"zero_deg.{j}") if zero is not None else 0.0 for j in JOINTS}
     sign = {}
     for j in JOINTS:
         if not isinstance(flip[j], bool):
@@ -63,7 +68,7 @@ def plan_calibration(document: Any, body: dict[str, Any]) -> dict[str, Any]:
     encoders: Any = rig.get("encoders") or {}
     written: dict[str, Any] = {}
     has_encoders = all(j in encoders for j in JOINTS)
-    if has_encoders:
+    if has_encoders and zero is not None:
         for j in JOINTS:
             table = encoders[j]
             old_offset = float(table.get("offset_deg", 0.0))
@@ -75,21 +80,35 @@ def plan_calibration(document: Any, body: dict[str, Any]) -> dict[str, Any]:
                                             "direction": table["direction"]}
     elif any(sign[j] < 0 for j in JOINTS) or any(abs(zero_deg[j]) > 0 for j in JOINTS):
         written["encoders"] = f"not applicable: the {rig.get('name', 'fake')} rig has no [rig.encoders]"
-    if limits is not None:
-        if "safety" not in document:
-            document["safety"] = tomlkit.table()
+    for name, pairs, table in (("limits_deg", limits, "safety"), ("range_deg", reached, "calibration")):
+        if pairs is None:
+            continue
+        if table not in document:
+            document[table] = tomlkit.table()
         for j in JOINTS:
-            pair = limits[j]
+            pair = pairs[j]
             if not isinstance(pair, list | tuple) or len(pair) != 2:
                 raise ProtocolError(ErrorCode.BAD_MESSAGE,
-                                    f"write_calibration: limits_deg.{j} must be [low, high]")
-            low, high = (_number(v, f"limits_deg.{j}") for v in pair)
+                                    f"write_calibration: {name}.{j} must be [low, high]")
+            low, high = (_number(v, f"{name}.{j}") for v in pair)
+            if not low < high:  # checked as given, before a flip reverses the pair
+                raise ProtocolError(ErrorCode.BAD_MESSAGE, f"write_calibration: {name}.{j} is empty")
             if has_encoders:  # into the new frame: sign·(angle − zero)
                 low, high = sorted((sign[j] * (low - zero_deg[j]), sign[j] * (high - zero_deg[j])))
-            if not low < high:
-                raise ProtocolError(ErrorCode.BAD_MESSAGE, f"write_calibration: limits_deg.{j} is empty")
-            document["safety"][f"{j}_deg"] = [round(low, 2), round(high, 2)]
-            written[f"safety.{j}_deg"] = [round(low, 2), round(high, 2)]
+            document[table][f"{j}_deg"] = [round(low, 2), round(high, 2)]
+            written[f"{table}.{j}_deg"] = [round(low, 2), round(high, 2)]
+    if "lag_ticks" in body:
+        lag = body["lag_ticks"]
+        if isinstance(lag, bool) or not isinstance(lag, int) or not 0 <= lag <= MAX_LAG_TICKS:
+            raise ProtocolError(ErrorCode.BAD_MESSAGE, "write_calibration: lag_ticks must be an "
+                                f"integer between 0 and {MAX_LAG_TICKS}")
+        if "calibration" not in document:
+            document["calibration"] = tomlkit.table()
+        document["calibration"]["lag_ticks"] = lag
+        written["calibration.lag_ticks"] = lag
+    if not written:
+        raise ProtocolError(ErrorCode.BAD_MESSAGE, "write_calibration: nothing to write (give "
+                            "zero_deg, limits_deg, range_deg or lag_ticks)")
     return written
 
 

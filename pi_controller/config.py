@@ -6,6 +6,7 @@ docs/daemon.md, a hardware rig's file in deploy/rig.example.toml):
     [daemon]   bind, telemetry_bind, journal, keys, clock, seed, ...
     [run]      rate_hz, activation_min, ...
     [safety]   hip_deg, knee_deg, max_encoder_failures, ...
+    [calibration]  lag_ticks, hip_deg, knee_deg (bring-up's measurements, for the host)
     [rig]      name = "hardware" | "sim" | "fake" | "replay", plus the rig's own keys
 """
 
@@ -18,6 +19,7 @@ from typing import Any
 
 from pi_controller.config_tables import build, field_values, read_toml
 from pi_controller.errors import ConfigError
+from pi_controller.rig_calibration import RigCalibration
 from pi_controller.safety import SafetyLimits
 from protocol.limits import check_run_fits
 
@@ -90,6 +92,8 @@ class DaemonConfig:
     """The [run] table."""
     safety: SafetyLimits = field(default_factory=SafetyLimits)
     """The [safety] table."""
+    calibration: RigCalibration = field(default_factory=RigCalibration)
+    """The [calibration] table."""
     rig_name: str = "fake"
     """The rig: [rig] name or --rig (load_config refuses to leave it unset)."""
     rig: dict[str, Any] = field(default_factory=dict)
@@ -101,7 +105,7 @@ class DaemonConfig:
 MAX_SPIN_MS = 20.0  #: a longer spin than this is a config mistake (a 78 Hz tick is 12.8 ms)
 
 #: DaemonConfig fields that are not keys of the [daemon] table.
-_NOT_DAEMON_KEYS = ("run", "safety", "rig_name", "rig", "config_path")
+_NOT_DAEMON_KEYS = ("run", "safety", "calibration", "rig_name", "rig", "config_path")
 
 
 def _check_daemon_ranges(daemon: dict[str, Any]) -> None:
@@ -122,7 +126,7 @@ def load_config(path: Path | None, overrides: dict[str, Any],
     """Read the TOML file (if any), then apply command-line overrides (non-None values) and
     `rig_params` (keys of the `[rig]` table, `--rig-param`; the rig checks them when built)."""
     data = read_toml(path) if path is not None else {}
-    unknown = set(data) - {"daemon", "run", "safety", "rig"}
+    unknown = set(data) - {"daemon", "run", "safety", "calibration", "rig"}
     if unknown:
         raise ConfigError(f"{sorted(unknown)[0]}: unknown section")
     daemon = dict(data.get("daemon", {}))
@@ -149,9 +153,10 @@ def load_config(path: Path | None, overrides: dict[str, Any],
     except ValueError as exc:
         raise ConfigError(f"run.max_run_s: {exc}") from None
     safety = build(SafetyLimits, dict(data.get("safety", {})), "safety")
+    calibration = build(RigCalibration, dict(data.get("calibration", {})), "calibration")
     if rig_name is None:  # never a silent fake rig: the command acts on the rig it is told
         where = f"{path} has no [rig] name" if path is not None else "no --config given"
         raise ConfigError(f"no rig named ({where}): give --config FILE whose [rig] names it, "
                           "or --rig NAME (hardware, sim, fake, replay)")
-    return DaemonConfig(**daemon, run=run, safety=safety, rig_name=rig_name, rig=rig,
-                        config_path=path)
+    return DaemonConfig(**daemon, run=run, safety=safety, calibration=calibration,
+                        rig_name=rig_name, rig=rig, config_path=path)

@@ -185,6 +185,7 @@ class Dispatcher:
             "telemetry_decimation": self.config.telemetry_decimation,
             "clock": self.config.clock,
             "estopped": self.runs.estop_reason is not None,
+            "calibration": self.config.calibration.to_wire(self.config.config_path is not None),
         }
 
     def on_start_run(self, env: Envelope) -> dict[str, Any]:

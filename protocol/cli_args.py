@@ -4,6 +4,7 @@ one line on stderr, and argument types that check numbers before anything runs."
 from __future__ import annotations
 
 import argparse
+import difflib
 import re
 import sys
 import tomllib
@@ -35,13 +36,34 @@ class VersionAction(argparse.Action):
         parser.exit()
 
 
+#: argparse's message for a word that is none of a subcommand's choices (quoted or not,
+#: as Python versions differ).
+_INVALID_CHOICE = re.compile(r"invalid choice: '?(?P<word>[^' ]*)'? \(choose from (?P<choices>.*)\)")
+
+
 class OneLineParser(argparse.ArgumentParser):
     """An ArgumentParser that reports a mistake as one line, `PROG: error: ... (see PROG -h)`,
-    exit status 2, instead of the usage block and the error. Subparsers inherit it."""
+    exit status 2, instead of the usage block and the error. Subparsers inherit it. A
+    mistyped subcommand or choice is answered with the closest one ("did you mean")."""
 
     def error(self, message: str) -> NoReturn:
-        print(f"{self.prog}: error: {message} (see `{self.prog} --help`)", file=sys.stderr)
+        print(f"{self.prog}: error: {did_you_mean(message)} (see `{self.prog} --help`)",
+              file=sys.stderr)
         raise SystemExit(2)
+
+
+def did_you_mean(message: str) -> str:
+    """argparse's "invalid choice" message with the closest choice named instead of the
+    whole list (which, for `g2p`, is two dozen commands long); any other message as it is."""
+    match = _INVALID_CHOICE.search(message)
+    if match is None:
+        return message
+    word = match["word"]
+    choices = [c.strip(" '") for c in match["choices"].split(",")]
+    close = difflib.get_close_matches(word, choices, n=1, cutoff=0.6)
+    if close:
+        return f"{message[:match.start()]}invalid choice: {word!r}; did you mean {close[0]!r}?"
+    return message
 
 
 def number(kind: type[int] | type[float], *, low: float | None = None, high: float | None = None,

@@ -65,9 +65,11 @@ REQUESTS: dict[str, dict[str, Field]] = {
     "abort": {"run_id": Field(_STR, True)},
     "estop": {"reason": Field(_STR)},
     "clear_estop": {},
-    # g2p calibrate (docs/protocol.md §14): angles in the daemon's current calibration, degrees
-    "write_calibration": {"zero_deg": Field(_MAP, True), "flip": Field(_MAP),
-                          "limits_deg": Field(_MAP)},
+    # g2p calibrate and g2p bringup (docs/protocol.md §14): angles in the daemon's current
+    # calibration, degrees
+    "write_calibration": {"zero_deg": Field(_MAP), "flip": Field(_MAP),
+                          "limits_deg": Field(_MAP), "range_deg": Field(_MAP),
+                          "lag_ticks": Field(_INT)},
 }
 
 #: Messages the daemon sends (replies on the command socket, telemetry on PUB).

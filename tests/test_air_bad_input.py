@@ -58,7 +58,8 @@ def test_a_malformed_trajectory_file_names_line_and_field(tmp_path: Path) -> Non
 def test_a_posture_outside_the_joint_limits_says_by_how_much(tmp_path: Path) -> None:
     path = tmp_path / "far.g2pt"
     path.write_text("start 0 -40\nramp 72.5 -40 1\nhold 1\n")
-    message = refused(tmp_path, "track", "--trajectory", str(path))
+    message = refused(tmp_path, "track", "--trajectory", str(path),
+                      "--joint-limits", "-60", "60", "-110", "10")  # given: refused offline
     assert f"{path}:2: hip 72.5° is 12.5° above outside the joint limits" in message
 
 

@@ -73,6 +73,35 @@ def test_write_calibration_backs_up_validates_and_refuses_bad_bodies(tmp_path: P
     assert err.value.code == ErrorCode.NO_CONFIG
 
 
+def test_bringup_measurements_go_into_the_calibration_table(tmp_path: Path) -> None:
+    """`lag_ticks` and `range_deg` land in `[calibration]`, which the daemon loads and
+    advertises; without `zero_deg` the encoders are left alone; bad values change nothing."""
+    config = tmp_path / "rig.toml"
+    config.write_text(EXAMPLE.read_text())
+    before = load_config(config, {})
+    reply = write_calibration(config, {"lag_ticks": 3, "range_deg": {"hip": [-40, 45],
+                                                                     "knee": [-80, 8]}})
+    assert reply["written"] == {"calibration.lag_ticks": 3, "calibration.hip_deg": [-40.0, 45.0],
+                                "calibration.knee_deg": [-80.0, 8.0]}
+    loaded = load_config(config, {})
+    assert loaded.rig["encoders"] == before.rig["encoders"]
+    assert loaded.calibration.to_wire(True) == {
+        "config_file": True, "lag_ticks": 3,
+        "joint_limits_deg": {"hip": [-40.0, 45.0], "knee": [-80.0, 8.0]}}
+    text = config.read_text()
+    for body, message in [({"lag_ticks": 21}, "lag_ticks must be an integer between 0 and 20"),
+                          ({"lag_ticks": True}, "lag_ticks"),
+                          ({"flip": {"hip": True, "knee": False}}, "flip needs zero_deg"),
+                          ({"range_deg": {"hip": [1, 0], "knee": [0, 1]}}, "range_deg.hip is empty"),
+                          ({}, "nothing to write")]:
+        with pytest.raises(ProtocolError, match=message):
+            write_calibration(config, body)
+    assert config.read_text() == text
+    (tmp_path / "bad.toml").write_text("[rig]\nname = 'fake'\n[calibration]\nhip_deg = [0.0, 1.0]\n")
+    with pytest.raises(Exception, match="calibration: give both hip_deg and knee_deg"):
+        load_config(tmp_path / "bad.toml", {})
+
+
 def test_directions_flip_a_backwards_encoder_and_warn_about_one_motor() -> None:
     routed = [{"hip": -20.0, "knee": 30.0}, {"hip": 25.0, "knee": 1.0}, {"hip": -15.0, "knee": -12.0}]
     assert decide_directions(routed) == ({"hip": False, "knee": False}, [])

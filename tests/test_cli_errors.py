@@ -47,9 +47,13 @@ G2P_CASES: list[tuple[str, list[str], str]] = [
     ("search-option-on-babble", ["babble", "--pi", UNREACHABLE, *NO_KEYS, "--exploit", "3"], "--exploit"),
     ("zero-timeout", ["status", "--pi", UNREACHABLE, *NO_KEYS, "--timeout", "0"], "--timeout"),
     ("demo-zero-babble", ["demo", "--babble-s", "0"], "--babble-s"),
-    ("survey-zero-n", ["reward-survey", "--pi", UNREACHABLE, *NO_KEYS, "--session", "s", "-n", "0"], "-n"),
-    ("monitor-negative-duration", ["monitor", "--pi", UNREACHABLE, *NO_KEYS, "--duration", "-1"],
-     "--duration"),
+    ("survey-zero-attempts", ["reward-survey", "--pi", UNREACHABLE, *NO_KEYS, "--session", "s",
+                              "--attempts", "0"], "--attempts"),
+    ("monitor-negative-duration", ["monitor", "--pi", UNREACHABLE, *NO_KEYS, "--duration-s", "-1"],
+     "--duration-s"),
+    ("mistyped-command", ["treadmil", "--pi", UNREACHABLE], "did you mean 'treadmill'?"),
+    ("mistyped-air-task", ["air", "singel"], "did you mean 'single'?"),
+    ("unknown-command", ["fly"], "invalid choice: 'fly'"),
     ("unknown-option", ["status", "--pi", UNREACHABLE, "--bogus"], "--bogus"),
     ("no-command", [], "COMMAND"),
     ("train-map-directory", ["train-map", "{files}"], "is a directory"),
@@ -219,6 +223,41 @@ def test_no_help_imports_scipy_torch_matplotlib_or_mujoco() -> None:
 def test_top_level_help_imports_no_command_module() -> None:
     wanted = "m.startswith('host_learner.commands.') or m.split('.')[0] in ('numpy', 'zmq')"
     assert modules_after_help("[(main, []), (pi_main, [])]", wanted) == "[]"
+
+
+def test_debug_after_the_command_shows_the_traceback(tmp_path: Path) -> None:
+    """`--debug` works wherever it is given: after the command, the mistake re-raises."""
+    quiet = run_cli("g2p", ["status", "--pi", UNREACHABLE, *NO_KEYS, "--timeout-s", "0.3"],
+                    cwd=tmp_path)
+    assert quiet.returncode == 1 and "Traceback" not in quiet.stderr
+    from host_learner.client import RigUnavailable
+
+    with pytest.raises(RigUnavailable):
+        run_cli("g2p", ["status", "--pi", UNREACHABLE, *NO_KEYS, "--timeout-s", "0.3", "--debug"],
+                cwd=tmp_path)
+
+
+def test_help_lists_the_commands_under_their_groups() -> None:
+    """`g2p --help` shows each listed command once, under its group's heading in GROUPS'
+    order; an old name (`track`) is not listed but still parses, as `air track` does."""
+    from host_learner.cli import COMMANDS, GROUPS, build_parser
+
+    text = build_parser().format_help()
+    starts = [text.index(f"\n{group}:\n") for group in GROUPS]
+    assert starts == sorted(starts)
+    for c in COMMANDS:
+        shown = [line for line in text.splitlines()
+                 if line.startswith("  ") and line.split()[:1] == [c.name]]
+        if not c.listed:
+            assert shown == [], c.name
+            continue
+        assert len(shown) == 1, c.name
+        group = GROUPS.index(c.group)
+        after = text.index(shown[0])
+        assert starts[group] < after < (starts[group + 1] if group + 1 < len(GROUPS) else len(text))
+    for words in (["track"], ["air", "track"], ["perturb"], ["air", "perturb"]):
+        args = build_parser(words[0]).parse_args([*words, "--pi", UNREACHABLE])
+        assert args.func.__module__ == f"host_learner.commands.{words[-1]}"
 
 
 def test_the_command_table_is_what_the_modules_register() -> None:

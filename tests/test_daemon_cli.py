@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -78,6 +79,31 @@ def test_status_and_monitor_commands(tmp_path: Path) -> None:
                                 capture_output=True, text=True, timeout=60)
         assert status.returncode == 0, status.stderr
         assert "rig fake" in status.stdout and "m1" in status.stdout
+
+
+def test_monitor_json_is_one_object_per_line(tmp_path: Path) -> None:
+    """`g2p monitor --json`: every stdout line is a JSON object, telemetry with its `missed`
+    count or `{"status": …}` between runs; the banner goes to stderr."""
+    keys = KeySet.create(tmp_path / "k")
+    with LocalDaemon.start(tmp_path, keys, rig="fake", clock="real") as daemon:
+        rig = ["--pi", daemon.endpoint, "--keys", str(keys.host_dir),
+               "--pi-key", str(keys.daemon_public)]
+        monitor = subprocess.Popen([sys.executable, "-m", "host_learner.cli", "monitor", *rig,
+                                    "--duration-s", "12", "--json"],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert monitor.stdout is not None
+        first = json.loads(monitor.stdout.readline())  # the idle status, once subscribed
+        assert first["status"]["state"] == "idle", first
+        daemon.client().request("start_run", {"run_id": "j1", "activations": np.full((156, 3), 0.5)})
+        out, err = monitor.communicate(timeout=40)
+    assert monitor.returncode == 0, err
+    assert err.startswith("telemetry from")
+    objects = [json.loads(line) for line in out.splitlines()]
+    samples = [o for o in objects if o.get("run_id") == "j1" and "hip_deg" in o]
+    assert len(samples) > 10
+    assert all(isinstance(o["hip_deg"], float) and len(o["power_w"]) == 3 for o in samples)
+    assert all(o["missed"] >= 0 for o in samples)
+    assert samples[-1]["tick"] > samples[0]["tick"]
 
 
 @pytest.mark.parametrize("command", [["safe-off"], ["serve", "--journal", "j"], ["--journal", "j"]],

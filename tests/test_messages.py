@@ -164,7 +164,6 @@ def test_every_request_with_its_required_fields_is_valid(mtype: str) -> None:
 
 @pytest.mark.parametrize("mtype,field", [
     ("start_run", "run_id"), ("start_run", "activations"), ("fetch", "run_id"), ("abort", "run_id"),
-    ("write_calibration", "zero_deg"),
 ])
 def test_missing_required_field_is_bad_message_naming_it(mtype: str, field: str) -> None:
     body = dict(VALID_BODIES[mtype])

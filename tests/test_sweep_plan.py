@@ -59,7 +59,7 @@ def test_a_sweep_folder_refuses_other_settings_naming_the_keys(tmp_path: Path) -
         open_sweep(root, other)
 
 
-def test_a_sweep_begun_at_another_commit_resumes_only_with_force(tmp_path: Path) -> None:
+def test_a_sweep_begun_at_another_commit_resumes_only_with_allow_changed(tmp_path: Path) -> None:
     root = tmp_path / "sw"
     then = replace(plan(), code={"commit": "a" * 40, "dirty": False})
     create_sweep(root, then)
@@ -67,7 +67,7 @@ def test_a_sweep_begun_at_another_commit_resumes_only_with_force(tmp_path: Path)
     now = replace(plan(), code={"commit": "b" * 40, "dirty": False})
     with pytest.raises(SweepError, match=r"begun at commit aaaaaaaaaaaa and this is bbbbbbbbbbbb"):
         open_sweep(root, now)
-    assert open_sweep(root, now, force=True) is True
+    assert open_sweep(root, now, allow_changed=True) is True
     assert open_sweep(root, replace(plan(), code={"commit": None, "dirty": None})) is True  # unknown
 
 

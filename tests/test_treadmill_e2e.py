@@ -226,7 +226,7 @@ def test_corrupt_session_names_the_file_and_changes_nothing(
     assert after == before
 
 
-def test_resume_against_another_rig_config_is_refused_unless_forced(
+def test_resume_against_another_rig_config_is_refused_without_allow_changed(
         sim: LocalDaemon, tmp_path: Path) -> None:
     session_dir = tmp_path / "moved"
     subprocess.run(g2p("babble", *rig_args(sim), "--session", str(session_dir), *BABBLE_SHORT),
@@ -238,9 +238,9 @@ def test_resume_against_another_rig_config_is_refused_unless_forced(
     try:
         out = subprocess.run(g2p("babble", *rig_args(other), "--session", str(session_dir),
                                  "--resume", *BABBLE_SHORT), capture_output=True, text=True, timeout=60)
-        assert out.returncode == 1 and "config" in out.stderr and "--force" in out.stderr
+        assert out.returncode == 1 and "config" in out.stderr and "--allow-changed" in out.stderr
         forced = subprocess.run(g2p("babble", *rig_args(other), "--session", str(session_dir),
-                                    "--resume", "--force", *BABBLE_SHORT),
+                                    "--resume", "--allow-changed", *BABBLE_SHORT),
                                 capture_output=True, text=True, timeout=120)
         assert forced.returncode == 0, forced.stderr
     finally:

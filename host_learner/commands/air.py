@@ -1,8 +1,10 @@
-"""`g2p air single|generalize|coverage`: movements in the air on a rig with an `air` scene.
+"""`g2p air single|generalize|coverage|track|perturb`: movements in the air on a rig with an `air` scene.
 
     g2p air single     --pi EP [--replicates 50]   Task A: one trajectory, 5 attempts, refined after each
     g2p air generalize --pi EP                     Task B: refine over 30 trajectories, test 30 unseen
     g2p air coverage   --pi EP                     where babbling goes against a task's cycles (Fig. 6)
+    g2p air track      --pi EP                     point-to-point and non-cyclical tracking
+    g2p air perturb    --pi EP [--runs 50]         strike the limb mid-movement (also `g2p perturb`)
 
 Each writes a session folder with its runs, `figures/*.png` and `summary.json`.
 """
@@ -54,6 +56,12 @@ def register(subparsers: Any) -> None:
     add_air_args(cover, base=replace(AirConfig(), cycles=15))
     joint_limits_arg(cover)
     cover.set_defaults(func=run_coverage)
+    from host_learner.cli import Subcommands
+    from host_learner.commands import perturb, track
+
+    track.register(Subcommands(tasks, {"track": "point-to-point and non-cyclical tracking"}))
+    perturb.register(Subcommands(tasks, {"perturb": "strike the limb mid-movement: return time "
+                                                    "and Floquet multipliers"}))
 
 
 def run_single(args: argparse.Namespace) -> int:

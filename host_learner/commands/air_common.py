@@ -7,6 +7,7 @@ import argparse
 import json
 import secrets
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, TypeVar
@@ -22,7 +23,7 @@ from host_learner.client import RigClient
 from host_learner.errors import ConfigError, LearnerError
 from host_learner.profiles import apply_profile, options_under
 from host_learner.session import Session, SessionError
-from host_learner.settings import SettingError, add_options
+from host_learner.settings import SettingError, add_options, dest_of
 from host_learner.treadmill_session import check_session_name, default_root
 from protocol.cli_args import number, seed_int
 
@@ -35,7 +36,7 @@ MAX_SESSION_NAME = 78
 
 def add_air_args(parser: argparse.ArgumentParser, *, features: bool = True,
                  base: AirConfig | None = None) -> None:
-    """--session, --resume, --force, --babble-session, --seed, the shared settings
+    """--session, --resume, --allow-changed, --babble-session, --seed, the shared settings
     (AirConfig's `AIR_OPTIONS`; with `features` also the cycles and --feature-bounds) on
     top of `base` (default AirConfig()), --json and --quiet."""
     base = base or AirConfig()
@@ -47,7 +48,7 @@ def add_air_args(parser: argparse.ArgumentParser, *, features: bool = True,
                         help="continue --session after a crash or Ctrl-C with its recorded "
                              "settings (other options are not read): recorded runs and maps are "
                              "reused and checked, the rest run")
-    parser.add_argument("--force", action="store_true",
+    parser.add_argument("--allow-changed", action="store_true",
                         help="resume, or reuse a babble, even though the rig's config changed")
     parser.add_argument("--babble-session", type=Path, metavar="OLD",
                         help="reuse OLD's babble and babble-only map (a `g2p babble` or treadmill "
@@ -112,12 +113,16 @@ def session_root(args: argparse.Namespace, kind: str) -> Path:
 
 
 def open_air_session(client: RigClient, root: Path, args: argparse.Namespace, config: AirConfig,
-                     kind: str, settings: Any) -> tuple[Session, AirConfig, Any]:
+                     kind: str, settings: Any,
+                     check: Callable[[Any, dict[str, Any]], None] | None = None
+                     ) -> tuple[Session, AirConfig, Any]:
     """The experiment's session after the daemon answered hello: created with `config` and
-    the experiment's own `settings`; or with --resume the recorded one, whose settings win;
-    or created holding --babble-session's babble and map 0. Returns the session and the
-    settings it runs with. Every check runs before anything is created; the command that
-    continues the session is set on `args`."""
+    the experiment's own `settings`, under the rig's measured lag and joint range where
+    their options were not given (host_learner/rig_defaults.py), then `check`ed with the
+    hello reply; or with
+    --resume the recorded one, whose settings win; or created holding --babble-session's
+    babble and map 0. Returns the session and the settings it runs with. Every check runs
+    before anything is created; the command that continues the session is set on `args`."""
     from host_learner.air.experiments import AIR_EXPERIMENTS
     from host_learner.treadmill_session import babble_source, check_resumable, import_babble
 
@@ -132,18 +137,24 @@ def open_air_session(client: RigClient, root: Path, args: argparse.Namespace, co
         if session.written_format < 2:
             raise SessionError(format_1_air(session, "resumed"))
         recorded = session.meta["config"]
-        check_resumable(session, client.hello(), force=args.force)
+        check_resumable(session, client.hello(), allow_changed=args.allow_changed)
         args.resume_command = resume_command(args, root)
         return session, AirConfig.from_dict(recorded), experiment.read_settings(recorded)
+    from host_learner.rig_defaults import with_rig_lag, with_rig_limits
+
     source = None
-    hello = None
+    hello = client.hello()
+    config = with_rig_lag(config, hello, given=getattr(args, dest_of(AirConfig, "lag_ticks")) is not None,
+                          profile=config.profile)
+    settings = with_rig_limits(settings, hello, given=getattr(args, "joint_limits", None) is not None)
+    if check is not None:
+        check(settings, hello)
     if getattr(args, "babble_session", None) is not None:
-        hello = client.hello()
-        source, old = babble_source(args.babble_session, hello, force=args.force)
+        source, old = babble_source(args.babble_session, hello, allow_changed=args.allow_changed)
         config = replace(config, lag_ticks=old.lag_ticks, babble_s=old.babble_s)
     seed = args.seed if args.seed is not None else secrets.randbits(32)
     session = Session.create(root, config=experiment.record(config, settings), seed=seed,
-                             hello=hello or client.hello())
+                             hello=hello)
     if source is not None:
         import_babble(source, session)
     args.resume_command = resume_command(args, root)
@@ -159,17 +170,21 @@ def resume_command(args: argparse.Namespace, root: Path) -> list[str]:
 
 
 def joint_limits_arg(parser: argparse.ArgumentParser) -> None:
-    """--joint-limits: the rig's hip and knee limits (default: the simulated rig's)."""
+    """--joint-limits: the rig's hip and knee limits (default: the range its calibration
+    reached, advertised in hello, else the simulated rig's)."""
     (h0, h1), (k0, k1) = SIM_JOINT_LIMITS_DEG
     parser.add_argument("--joint-limits", type=number(float), nargs=4,
                         metavar=("HIP_MIN", "HIP_MAX", "KNEE_MIN", "KNEE_MAX"),
-                        default=(h0, h1, k0, k1),
-                        help=f"the rig's joint limits, degrees (default: the simulated rig's "
-                             f"{h0:g} {h1:g} {k0:g} {k1:g})")
+                        help=f"the rig's joint limits, degrees (default: the range the rig's "
+                             f"calibration reached, else the simulated rig's {h0:g} {h1:g} "
+                             f"{k0:g} {k1:g})")
 
 
 def limits_from_args(args: argparse.Namespace) -> tuple[tuple[float, float], tuple[float, float]]:
-    """((hip min, max), (knee min, max)) of --joint-limits, each lower below its upper."""
+    """((hip min, max), (knee min, max)) of --joint-limits, each lower below its upper (not
+    given: the simulated rig's, which `open_air_session` replaces by the rig's own)."""
+    if args.joint_limits is None:
+        return SIM_JOINT_LIMITS_DEG
     h0, h1, k0, k1 = (float(v) for v in args.joint_limits)
     limits = ((h0, h1), (k0, k1))
     try:
@@ -179,10 +194,12 @@ def limits_from_args(args: argparse.Namespace) -> tuple[tuple[float, float], tup
     return limits
 
 
-def run_experiment(args: argparse.Namespace, config: AirConfig, kind: str, settings: Any) -> int:
+def run_experiment(args: argparse.Namespace, config: AirConfig, kind: str, settings: Any,
+                   check: Callable[[Any, dict[str, Any]], None] | None = None) -> int:
     """The one path of every air command once its options are checked: the session (new,
-    resumed or reusing a babble), the experiment's steps on the daemon, its figures and
-    summary, the headline printed (or the summary as JSON)."""
+    resumed or reusing a babble; `check` sees a new one's settings before it is made), the
+    experiment's steps on the daemon, its figures and summary, the headline printed (or
+    the summary as JSON)."""
     root = session_root(args, kind)
     from host_learner.air.experiments import AIR_EXPERIMENTS, run_air
     from host_learner.air.runner import live_air_runner
@@ -191,7 +208,8 @@ def run_experiment(args: argparse.Namespace, config: AirConfig, kind: str, setti
 
     t0 = time.monotonic()
     with connect(args) as client:
-        session, config, settings = open_air_session(client, root, args, config, kind, settings)
+        session, config, settings = open_air_session(client, root, args, config, kind, settings,
+                                                     check)
         summary = run_air(live_air_runner(client, session, config, Reporter(quiet=args.quiet)),
                           kind, settings, t0)
     emit(summary, args.json, AIR_EXPERIMENTS[kind].headline(summary))

@@ -1,4 +1,5 @@
-"""`g2p monitor --pi EP`: a live view of the daemon's telemetry stream.
+"""`g2p monitor --pi EP [--json]`: a live view of the daemon's telemetry stream (`--json`:
+one object per line, for scripts).
 
 Telemetry is best effort: the view counts what it missed (`seq` gaps). Stop with Ctrl-C.
 """
@@ -6,6 +7,7 @@ Telemetry is best effort: the view counts what it missed (`seq` gaps). Stop with
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from typing import Any
@@ -20,9 +22,13 @@ from protocol.telemetry import TelemetrySubscriber
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser("monitor")
     add_rig_args(parser)
-    parser.add_argument("--duration", type=positive_float, help="stop after this many seconds")
+    parser.add_argument("--duration-s", "--duration", dest="duration", type=positive_float,
+                        help="stop after this many seconds")
     parser.add_argument("--lines", action="store_true",
                         help="print one line per message instead of redrawing one line")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object per line: each telemetry message's body with "
+                             "`missed`, or {\"status\": …} between runs")
     parser.set_defaults(func=run)
 
 
@@ -43,19 +49,22 @@ def run(args: argparse.Namespace) -> int:
         endpoint = client.hello()["telemetry_endpoint"]
         sub = TelemetrySubscriber(endpoint, client.keys)
         deadline = None if args.duration is None else time.monotonic() + args.duration
-        redraw = sys.stdout.isatty() and not args.lines
+        redraw = sys.stdout.isatty() and not args.lines and not args.json
         last_shown = ""
         try:
-            print(f"telemetry from {endpoint} (Ctrl-C to stop)", flush=True)
+            print(f"telemetry from {endpoint} (Ctrl-C to stop)",
+                  file=sys.stderr if args.json else sys.stdout, flush=True)
             while deadline is None or time.monotonic() < deadline:
                 env = sub.receive(timeout_s=1.0)
                 if env is not None:
-                    text = format_sample(env.body, sub.missed)
+                    sample = {**env.body, "missed": sub.missed}
+                    text = json_line(sample) if args.json else format_sample(env.body, sub.missed)
                 else:
                     try:
-                        text = format_status(client.status())
+                        status = client.status()
                     except RigUnavailable as exc:
                         raise LearnerError(f"the daemon stopped answering: {exc}") from None
+                    text = json_line({"status": status}) if args.json else format_status(status)
                     if text == last_shown:
                         continue
                 last_shown = text
@@ -67,6 +76,11 @@ def run(args: argparse.Namespace) -> int:
             if redraw:
                 print()
     return 0
+
+
+def json_line(obj: dict[str, Any]) -> str:
+    """One object as a line of JSON (numpy scalars and arrays as numbers and lists)."""
+    return json.dumps(obj, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v))
 
 
 def format_status(status: dict[str, Any]) -> str:

@@ -28,8 +28,8 @@ def add_rig_args(parser: argparse.ArgumentParser) -> None:
                         help="the daemon's command endpoint, or @FILE, a daemon's ready file "
                              "(default: env G2P_PI, else `pi` in ~/.config/g2p/config.toml)")
     add_key_args(parser)
-    parser.add_argument("--timeout", type=positive_float, default=10.0,
-                        help="seconds to wait for each reply (default %(default)s)")
+    parser.add_argument("--timeout-s", "--timeout", dest="timeout", type=positive_float,
+                        default=10.0, help="seconds to wait for each reply (default %(default)s)")
 
 
 def add_key_args(parser: argparse.ArgumentParser) -> None:

@@ -27,7 +27,8 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--session", type=Path, required=True, help="a session with a babble-only map (from g2p babble)"
     )
-    parser.add_argument("-n", type=positive_int, default=200, help="attempts (default %(default)s)")
+    parser.add_argument("--attempts", "-n", dest="attempts", type=positive_int, default=200,
+                        help="attempts (default %(default)s)")
     parser.add_argument("--seed", type=seed_int, default=0,
                         help="seed of the random features (default %(default)s)")
     parser.add_argument("--out", type=Path, help="write the figures as JSON here")
@@ -44,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     shape = from_args(TreadmillConfig.from_dict(session.meta["config"]).cycle, args, CYCLE_OPTIONS)
     args.resume_command = ["g2p", *args.argv]  # the same command re-fetches the runs done
     with connect(args) as client:
-        figures = reward_survey(client, session, shape, n=args.n, seed=args.seed,
+        figures = reward_survey(client, session, shape, n=args.attempts, seed=args.seed,
                                 reporter=Reporter())
     text = json.dumps(figures, indent=1)
     print(text)

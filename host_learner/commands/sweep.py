@@ -43,14 +43,15 @@ def register(subparsers: Any) -> None:
                            help="local processes (default: the cores, at most --runs)")
     treadmill.add_argument("--scheduler", metavar="ADDRESS",
                            help="Dask scheduler address (e.g. tcp://host:8786) instead of a local pool")
-    treadmill.add_argument("--connect-timeout", type=positive_float, default=5.0, metavar="S",
+    treadmill.add_argument("--connect-timeout-s", "--connect-timeout", dest="connect_timeout",
+                           type=positive_float, default=5.0, metavar="S",
                            help="seconds to wait for the Dask scheduler (default %(default)s)")
     treadmill.add_argument("--rig-param", "--sim-param", dest="rig_params", type=key_value,
                            action="append", default=[], metavar="KEY=VALUE",
                            help="set a parameter of the simulated rig, e.g. belt_friction_n=0.45 or "
                                 "solver_iterations=100 (repeatable; the daemon checks its type and "
                                 "range, docs/sim.md)")
-    treadmill.add_argument("--force", action="store_true",
+    treadmill.add_argument("--allow-changed", action="store_true",
                            help="resume a sweep begun at another commit of the code")
     treadmill.add_argument("--no-run-reports", action="store_true",
                            help="skip each run's own report (the sweep's report is still written)")
@@ -92,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     plan = SweepPlan("treadmill", args.seed, args.runs, config.to_dict(), rig_overrides(args.rig_params),
                      code_commit())
     root = args.out or Path("sweeps") / f"treadmill-{args.seed}-{args.runs}"
-    resuming = open_sweep(root, plan, force=args.force)
+    resuming = open_sweep(root, plan, allow_changed=args.allow_changed)
     specs = plan.specs(root, report=not args.no_run_reports)
     if args.scheduler:  # connects (or fails) before anything is created
         client = connect_dask(args.scheduler, args.connect_timeout)

@@ -28,6 +28,7 @@ from host_learner.commands.air_common import (
 )
 from host_learner.commands.rig_args import add_rig_args
 from host_learner.errors import LearnerError
+from host_learner.rig_defaults import rig_joint_limits
 from host_learner.settings import add_options
 
 SHIPPED = Path(__file__).resolve().parent.parent / "air" / "trajectories"
@@ -50,19 +51,29 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = air_config(args)
-    lows, highs = np.array(limits_from_args(args)).T
+    given_limits = limits_from_args(args)
     files = args.trajectory or list(DEFAULT_FILES)
     trajectories = [load(path) for path in files]
-    problems = [p for w in trajectories for p in check_within(w, lows, highs,
-                                                              "outside the joint limits")]
-    if problems:
-        extra = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise LearnerError(problems[0] + extra)
     from host_learner.air.tracking import trajectory_label
 
     labels = [trajectory_label(w) for w in trajectories]
     if len(set(labels)) != len(labels):
         raise LearnerError(f"--trajectory: two files share the name {labels} (run_ids come from it)")
+
+    def within_limits(settings: TrackSettings, hello: dict[str, Any]) -> None:
+        """Every posture inside --joint-limits, else the rig's calibrated range, else the
+        simulated rig's; checked before the session is made."""
+        limits = given_limits if args.joint_limits is not None else (
+            rig_joint_limits(hello) or given_limits)
+        lows, highs = np.array(limits).T
+        problems = [p for w in trajectories for p in check_within(w, lows, highs,
+                                                                  "outside the joint limits")]
+        if problems:
+            extra = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise LearnerError(problems[0] + extra)
+
+    if args.joint_limits is not None:  # known now: refused before connecting
+        within_limits(TrackSettings(), {})
     resolved = tuple(str(Path(f).resolve()) for f in files)
     settings = experiment_settings(args, TrackSettings(trajectories=resolved), ("repeats",))
-    return run_experiment(args, config, "track", settings)
+    return run_experiment(args, config, "track", settings, within_limits)

@@ -47,7 +47,7 @@ def add_session_args(parser: argparse.ArgumentParser, *, search: bool = True,
                         help="session directory (default sessions/<command>-<time>)")
     parser.add_argument("--seed", type=seed_int, help=seed_help)
     parser.add_argument("--resume", action="store_true", help="continue an existing session")
-    parser.add_argument("--force", action="store_true",
+    parser.add_argument("--allow-changed", action="store_true",
                         help="resume even if the daemon's rig config has changed")
     parser.add_argument("--babble-session", type=Path,
                         help="reuse the babbling run and map of this session")
@@ -148,7 +148,7 @@ def session_request(args: argparse.Namespace) -> SessionRequest:
     kind = "babble" if args.babble_only else "treadmill"
     return SessionRequest(root=args.session or default_root(kind), config=config_from_args(args),
                           seed=args.seed if args.seed is not None else secrets.randbits(32),
-                          resume=args.resume, force=args.force,
+                          resume=args.resume, allow_changed=args.allow_changed,
                           babble_session=args.babble_session, lag_ticks=args.lag_ticks, kind=kind)
 
 
