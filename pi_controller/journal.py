@@ -37,13 +37,20 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from pi_controller.loop import DONE
-from protocol.columns import ENERGY, ROW_DTYPE
+from protocol.columns import ENERGY, ROW_DTYPE, as_current_rows
 from protocol.files import fsync_dir, write_atomic
 
 log = logging.getLogger("g2p.journal")
 
-FORMAT_VERSION = 1
+#: 2: four feedback columns at the end of each record (docs/journal.md); a format-1 run
+#: (its meta's `row_dtype` without them) reads back with those columns NaN.
+FORMAT_VERSION = 2
 FLUSH_INTERVAL_S = 0.5
+
+
+def stored_dtype(meta: dict[str, Any]) -> np.dtype:
+    """The record layout a run was written with: its meta's `row_dtype`."""
+    return np.dtype([(str(name), str(dtype)) for name, dtype in meta["row_dtype"]])
 
 
 def _write_json_atomic(path: Path, obj: dict[str, Any]) -> None:
@@ -143,13 +150,13 @@ class Journal:
 
     def _recover(self, folder: Path) -> dict[str, Any]:
         rows_path = folder / "rows.bin"
+        meta = json.loads((folder / "meta.json").read_text())
         size = rows_path.stat().st_size if rows_path.exists() else 0
-        whole = size - size % ROW_DTYPE.itemsize
+        whole = size - size % stored_dtype(meta).itemsize
         if rows_path.exists() and whole != size:
             with open(rows_path, "r+b") as fh:
                 fh.truncate(whole)
-        rows = self._read_rows(folder)
-        meta = json.loads((folder / "meta.json").read_text())
+        rows = self._read_rows(folder, meta)
         summary = summarise(rows, "incomplete", {
             "fault": {"code": "daemon_crash", "message": "the daemon stopped during the run"},
             "message": "the daemon stopped during the run; rows up to the last flush are kept",
@@ -171,11 +178,11 @@ class Journal:
     def __iter__(self) -> Iterator[RunRecord]:
         return iter(sorted(self.records.values(), key=lambda r: r.meta["created"]))
 
-    def _read_rows(self, folder: Path) -> np.ndarray:
+    def _read_rows(self, folder: Path, meta: dict[str, Any]) -> np.ndarray:
         path = folder / "rows.bin"
         if not path.exists():
             return np.zeros(0, dtype=ROW_DTYPE)
-        return np.fromfile(path, dtype=ROW_DTYPE)
+        return as_current_rows(np.fromfile(path, dtype=stored_dtype(meta)))
 
     def read_rows(self, run_id: str, start: int, stop: int) -> np.ndarray:
         """Rows [start, stop) of a stored run (from memory while the disk refuses it)."""
@@ -184,9 +191,11 @@ class Journal:
             return record.memory.rows[start:stop].copy()
         path = self.runs_dir / run_id / "rows.bin"
         count = max(0, stop - start)
-        if count == 0 or not path.exists():
+        if count == 0 or not path.exists() or record is None:
             return np.zeros(0, dtype=ROW_DTYPE)
-        return np.fromfile(path, dtype=ROW_DTYPE, count=count, offset=start * ROW_DTYPE.itemsize)
+        dtype = stored_dtype(record.meta)
+        return as_current_rows(np.fromfile(path, dtype=dtype, count=count,
+                                           offset=start * dtype.itemsize))
 
     def is_retired(self, run_id: str) -> bool:
         """True if retention removed a run of this id (a re-send must not run it again)."""
@@ -256,7 +265,7 @@ class Journal:
         folder = self.runs_dir / record.run_id
         try:
             requested = np.load(folder / "activations.npy", allow_pickle=False)
-            rows = self._read_rows(folder)[: record.n_rows]
+            rows = self._read_rows(folder, record.meta)[: record.n_rows]
         except (OSError, ValueError):
             requested, rows = np.zeros((0, 3)), np.zeros(0, dtype=ROW_DTYPE)
         return requested, rows

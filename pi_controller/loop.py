@@ -16,6 +16,7 @@ import gc
 import logging
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -23,6 +24,7 @@ import numpy as np
 
 from pi_controller.clock import Clock, StopFlag
 from pi_controller.errors import RigError, RigFault
+from pi_controller.feedback import Controller
 from pi_controller.rig import Rig, Sample
 from pi_controller.run_plan import RunPlan
 from pi_controller.safety import SafetyGuard
@@ -30,6 +32,7 @@ from protocol.columns import (
     APPLIED,
     DUTY,
     ENERGY,
+    FEEDBACK_COLUMNS,
     FLAG_CLAMPED,
     FLAG_FAULT,
     FLAG_LATE,
@@ -44,6 +47,8 @@ log = logging.getLogger("g2p.loop")
 
 #: Sentinel put on the row queue when the loop has finished.
 DONE = -1
+#: The feedback columns of a row of an open-loop run (protocol.columns.FEEDBACK_COLUMNS).
+OPEN_LOOP = (math.nan,) * len(FEEDBACK_COLUMNS)
 
 
 class RowSink(Protocol):
@@ -97,6 +102,8 @@ def run_loop(
             t0 += round(plan.settle_ticks * period_ns)
         requested, applied = plan.requested.tolist(), plan.applied.tolist()
         clamped = plan.clamped.tolist()
+        control = (None if plan.feedback is None else
+                   Controller(plan.feedback, plan.rate_hz, (plan.idle_tension, plan.activation_max)))
         # The per-tick path binds its calls to locals: every attribute lookup saved here is
         # saved 78 times a second, and on the virtual clock the loop's own work is what
         # separates the stack's speed from the physics' (bench/bench_stack.py).
@@ -112,19 +119,32 @@ def run_loop(
             sample = read()
             try:
                 check(sample, k)
-                duty = drive(plan.applied[k]).tolist()
+                if control is None:
+                    req, fed, was_clamped = requested[k], OPEN_LOOP, clamped[k]
+                    duty = drive(plan.applied[k]).tolist()
+                else:
+                    act, was_clamped = control.tick(k, sample.hip_deg, sample.knee_deg)
+                    req, fed = control.request, control.columns
+                    duty = drive(act).tolist()
             except RigFault as exc:
                 # The reading that ended the run is part of its record: log it, flagged,
                 # with the idle tension the outputs go to next and no duty written.
+                if control is None:
+                    req, fed, was_clamped = requested[k], OPEN_LOOP, clamped[k]
+                elif control.at == k:  # the controller's own fault: what it computed
+                    req, fed, was_clamped = control.request, control.columns, False
+                else:  # the guard's, before the controller ran
+                    req, fed, was_clamped = [math.nan] * 3, OPEN_LOOP, False
                 fault_row(rows[k], k, plan, sample, (start - t0) / 1e9,
-                          (now_ns() - t0) / 1e9, (start - deadline) / 1e6, exc.code)
+                          (now_ns() - t0) / 1e9, (start - deadline) / 1e6, exc.code,
+                          req, fed, was_clamped)
                 done, slot = k + 1, slot + 1
                 put(k)
                 raise
             end = now_ns()
             lateness = start - deadline
             flags = sample.flags
-            if clamped[k]:
+            if was_clamped:
                 flags |= FLAG_CLAMPED
             if lateness > late_ns:
                 flags |= FLAG_LATE
@@ -138,10 +158,12 @@ def run_loop(
                 deadline = t0 + round(slot * period_ns)
             # The whole record in one call, in protocol.columns.LOG_COLUMNS order (a
             # field-by-field fill costs ~10× more per tick; the duty as a list, not an
-            # array, halves the cost of unpacking it).
-            pack(row_bytes, k * size, k, (start - t0) / 1e9, (end - t0) / 1e9, *requested[k],
-                 *applied[k], *duty, sample.hip_deg, sample.knee_deg, sample.treadmill_mm,
-                 *sample.power_w, *sample.energy_j, lateness / 1e6, flags)
+            # array, halves the cost of unpacking it). A feedback run's applied
+            # activations are the duties' source, not the plan's.
+            pack(row_bytes, k * size, k, (start - t0) / 1e9, (end - t0) / 1e9, *req,
+                 *(applied[k] if control is None else act.tolist()), *duty, sample.hip_deg,
+                 sample.knee_deg, sample.treadmill_mm, *sample.power_w, *sample.energy_j,
+                 lateness / 1e6, flags, *fed)
             done = k + 1
             put(k)
     except RigFault as exc:
@@ -170,20 +192,22 @@ def run_loop(
 
 
 def fault_row(row: np.void, k: int, plan: RunPlan, sample: Sample, t_start_s: float,
-              t_end_s: float, lateness_ms: float, code: str) -> None:
+              t_end_s: float, lateness_ms: float, code: str, requested: Sequence[float],
+              feedback: Sequence[float], was_clamped: bool) -> None:
     """Fill the log row of tick `k`, whose reading raised fault `code`: the sample as read,
-    `act_*` the idle tension, `duty_*` NaN (the loop wrote none), FLAG_FAULT set (and
-    FLAG_OVERCURRENT for an over-current)."""
+    `requested` and the `feedback` columns as the tick had them, `act_*` the idle
+    tension, `duty_*` NaN (the loop wrote none), FLAG_FAULT set (and FLAG_OVERCURRENT for
+    an over-current)."""
     flags = sample.flags | FLAG_FAULT
     if code == "overcurrent":
         flags |= FLAG_OVERCURRENT
-    if plan.clamped[k]:
+    if was_clamped:
         flags |= FLAG_CLAMPED
     row["tick"] = k
     row["t_start_s"] = t_start_s
     row["t_end_s"] = t_end_s
     for m in range(3):
-        row[REQUESTED[m]] = plan.requested[k, m]
+        row[REQUESTED[m]] = requested[m]
         row[APPLIED[m]] = plan.idle_tension
         row[DUTY[m]] = math.nan
         row[POWER[m]] = sample.power_w[m]
@@ -193,6 +217,8 @@ def fault_row(row: np.void, k: int, plan: RunPlan, sample: Sample, t_start_s: fl
     row["treadmill_mm"] = sample.treadmill_mm
     row["lateness_ms"] = lateness_ms
     row["flags"] = flags
+    for name, value in zip(FEEDBACK_COLUMNS, feedback, strict=True):
+        row[name] = value
 
 
 def timing_stats(rows: np.ndarray, rate_hz: float) -> dict[str, float]:

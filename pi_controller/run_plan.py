@@ -25,8 +25,10 @@ from typing import Any
 import numpy as np
 
 from pi_controller.config import RunLimits
+from pi_controller.feedback import OPTION as FEEDBACK
+from pi_controller.feedback import Feedback, parse_feedback
 from pi_controller.rig import RigCapabilities
-from pi_controller.safety import clamp, validate_activations
+from pi_controller.safety import SafetyLimits, clamp, validate_activations
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import activations_hash
 
@@ -40,7 +42,9 @@ _WIRE_KINDS: dict[str, tuple[type, ...]] = {
 class RunPlan:
     """One checked run: everything the loop and the run lifecycle need.
 
-    Activations are fractions of full drive in [0, 1]; the rate is in Hz.
+    Activations are fractions of full drive in [0, 1]; the rate is in Hz. A feedback run
+    (`feedback` set) commands the controller's activations instead of `applied`, clamped
+    into [idle_tension, activation_max] tick by tick.
     """
 
     run_id: str
@@ -51,8 +55,11 @@ class RunPlan:
     idle_tension: float  #: activation held outside the sequence (the band's floor)
     settle_ticks: int = 0  #: ticks held at idle tension before the sequence (not read, not logged)
     late_tolerance_ms: float = 2.0  #: a tick starting later than this is flagged late, ms
-    options: dict[str, Any] = field(default_factory=dict)  #: the run options as sent
+    activation_max: float = 1.0  #: the band's ceiling
+    #: the run options as sent, a feedback option as its `Feedback.record()`
+    options: dict[str, Any] = field(default_factory=dict)
     activations_sha256: str = ""  #: `activations_hash(requested)`, the idempotence key
+    feedback: Feedback | None = None  #: the controller of a feedback run
 
     @property
     def n_ticks(self) -> int:
@@ -64,8 +71,10 @@ def rate_range(limits: RunLimits, caps: RigCapabilities) -> tuple[float, float]:
     return max(limits.min_rate_hz, caps.min_rate_hz), min(limits.max_rate_hz, caps.max_rate_hz)
 
 
-def plan_run(body: Mapping[str, Any], limits: RunLimits, caps: RigCapabilities) -> RunPlan:
-    """Check a start_run body (schema already checked) and plan the run.
+def plan_run(body: Mapping[str, Any], limits: RunLimits, caps: RigCapabilities,
+             joints: SafetyLimits) -> RunPlan:
+    """Check a start_run body (schema already checked) and plan the run; a feedback run's
+    desired angles must lie within the soft limits of `joints`.
 
     Raises ProtocolError: `bad_activations`/`too_long`, `bad_rate`, `unsupported_feature`
     or `bad_option`, in that order of checking.
@@ -78,6 +87,10 @@ def plan_run(body: Mapping[str, Any], limits: RunLimits, caps: RigCapabilities) 
                             f"rate_hz {rate_hz} is outside the allowed {lo}..{hi} Hz",
                             {"min_rate_hz": lo, "max_rate_hz": hi})
     options = check_options(body.get("options", {}), caps)
+    feedback = None
+    if FEEDBACK in options:
+        feedback = parse_feedback(options[FEEDBACK], len(requested), joints)
+        options[FEEDBACK] = feedback.record()
     applied, clamped = clamp(requested, limits.activation_min, limits.activation_max)
     return RunPlan(
         run_id=body["run_id"],
@@ -88,8 +101,10 @@ def plan_run(body: Mapping[str, Any], limits: RunLimits, caps: RigCapabilities) 
         idle_tension=limits.activation_min,
         settle_ticks=math.floor(limits.settle_s * rate_hz + 0.5),
         late_tolerance_ms=limits.late_tolerance_ms,
+        activation_max=limits.activation_max,
         options=options,
         activations_sha256=activations_hash(requested),
+        feedback=feedback,
     )
 
 

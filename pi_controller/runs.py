@@ -46,12 +46,14 @@ from pi_controller.errors import (
     SequenceRefused,
 )
 from pi_controller.executor import Execution, Executor
+from pi_controller.feedback import with_feedback
 from pi_controller.journal import Journal, JournalError, MemoryCopy, RowWriter, RunRecord, summarise
 from pi_controller.logs import event
 from pi_controller.loop import LoopResult
 from pi_controller.rig import RigCapabilities
 from pi_controller.run_plan import RunPlan, differences
 from pi_controller.run_telemetry import RunStream, TelemetryPublisher
+from protocol.columns import FLAG_CLAMPED
 
 log = logging.getLogger("g2p.daemon")
 
@@ -90,7 +92,7 @@ class RunLifecycle:
     def __init__(self, config: DaemonConfig, caps: RigCapabilities, journal: Journal,
                  executor: Executor, telemetry: TelemetryPublisher) -> None:
         self.config = config
-        self.caps = caps
+        self.caps = with_feedback(caps)  #: the rig's, and the loop's feedback runs
         self.rig_config_hash = config_hash(caps.config)
         self.journal = journal
         self.executor = executor
@@ -308,7 +310,7 @@ class RunLifecycle:
             "fault": fault,
             "message": message,
             "n_ticks": active.plan.n_ticks,
-            "clamped_ticks": int(active.plan.clamped[:n_rows].sum()),
+            "clamped_ticks": int(np.count_nonzero(rows[:n_rows]["flags"] & FLAG_CLAMPED)),
             "settle_ticks": active.plan.settle_ticks,
             "timing": result.timing,
             "ended_at": time.time(),

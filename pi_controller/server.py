@@ -188,7 +188,7 @@ class Dispatcher:
         }
 
     def on_start_run(self, env: Envelope) -> dict[str, Any]:
-        plan = plan_run(env.body, self.config.run, self.caps)
+        plan = plan_run(env.body, self.config.run, self.caps, self.config.safety)
         return self.run_state(self.runs.start(plan))
 
     def on_status(self, env: Envelope) -> dict[str, Any]:

@@ -28,9 +28,22 @@ LOG_COLUMNS: tuple[tuple[str, str, str], ...] = (
     *((f"energy_{m}_j", "<f8", f"electrical energy of {m} over the tick, J") for m in MOTORS),
     ("lateness_ms", "<f8", "tick start minus its deadline, ms"),
     ("flags", "<u4", "bit set of FLAG_* values"),
+    # A feedback run's controller (docs/protocol.md §8.1); NaN in every other run.
+    ("des_hip_deg", "<f8", "desired proximal joint angle of a feedback run, degrees"),
+    ("des_knee_deg", "<f8", "desired distal joint angle of a feedback run, degrees"),
+    ("fb_hip_deg", "<f8", "proximal angle the controller used (the reading delay_ticks "
+                          "earlier), degrees; NaN before the first has arrived"),
+    ("fb_knee_deg", "<f8", "distal angle the controller used (the reading delay_ticks "
+                           "earlier), degrees; NaN before the first has arrived"),
 )
 
 COLUMN_NAMES: tuple[str, ...] = tuple(name for name, _, _ in LOG_COLUMNS)
+
+#: The columns a feedback run adds, NaN in every other run (the last four of a row).
+FEEDBACK_COLUMNS: tuple[str, ...] = ("des_hip_deg", "des_knee_deg", "fb_hip_deg", "fb_knee_deg")
+#: The columns of every run log, also those written before feedback runs existed (journal
+#: format 1, session run logs of 23 columns).
+BASE_COLUMN_NAMES: tuple[str, ...] = COLUMN_NAMES[: -len(FEEDBACK_COLUMNS)]
 
 #: numpy structured dtype of one row, as stored in the journal's rows.bin.
 ROW_DTYPE = np.dtype([(name, dtype) for name, dtype, _ in LOG_COLUMNS])
@@ -63,6 +76,19 @@ FLAG_FAULT = 1 << 8
 def empty_rows(n: int) -> np.ndarray:
     """A zeroed structured array of `n` log rows."""
     return np.zeros(n, dtype=ROW_DTYPE)
+
+
+def as_current_rows(rows: np.ndarray) -> np.ndarray:
+    """Rows of an older layout (a structured array whose columns are a subset of
+    ROW_DTYPE's) as ROW_DTYPE rows: the columns they lack are NaN."""
+    if rows.dtype == ROW_DTYPE:
+        return rows
+    out = np.zeros(len(rows), dtype=ROW_DTYPE)
+    for name in FEEDBACK_COLUMNS:
+        out[name] = np.nan
+    for name in rows.dtype.names or ():
+        out[name] = rows[name]
+    return out
 
 
 def rows_to_columns(rows: np.ndarray) -> dict[str, np.ndarray]:

@@ -37,3 +37,18 @@ def check_run_fits(max_ticks: int) -> None:
             f"max run length of {max_ticks} ticks needs {start_run_bytes(max_ticks)} bytes, over "
             f"the {MAX_MESSAGE_BYTES}-byte message limit"
         )
+
+# A feedback run (docs/protocol.md §8.1). Gains are refused outside [0, max].
+#: Largest proportional gain P, dimensionless (the authors used 4).
+FEEDBACK_P_MAX = 50.0
+#: Largest integral gain I, 1/s (the authors used 5).
+FEEDBACK_I_MAX_PER_S = 100.0
+#: Largest derivative gain D, s (the authors used 0.05).
+FEEDBACK_D_MAX_S = 5.0
+#: Longest injected sensor delay, ticks (12.8 s at 78 Hz).
+FEEDBACK_MAX_DELAY_TICKS = 1000
+#: Wind-up clamp: the integral term's correction of each angle input, |I·∫e|, stays within
+#: this many degrees (∫e is clamped to ±this / I, deg·s).
+FEEDBACK_INTEGRAL_LIMIT_DEG = 30.0
+#: Most hidden units of a feedback run's map (the loop evaluates it every tick).
+FEEDBACK_MAX_HIDDEN = 256

@@ -15,6 +15,7 @@ import pytest
 from pi_controller.config import RunLimits
 from pi_controller.rig import Rig, RigCapabilities, Sample
 from pi_controller.run_plan import RunPlan, plan_run
+from pi_controller.safety import SafetyLimits
 from protocol.errors import ErrorCode, ProtocolError
 
 RATE_HZ = 78.0
@@ -33,7 +34,7 @@ def plan_on(rig: Rig, rate_hz: float = RATE_HZ, options: dict | None = None) -> 
     """The daemon's plan of a short babble on `rig` (ProtocolError if it is refused)."""
     body = {"run_id": "contract-plan", "activations": babble(5), "rate_hz": rate_hz,
             "options": options or {}}
-    return plan_run(body, WIDE_LIMITS, rig.capabilities())
+    return plan_run(body, WIDE_LIMITS, rig.capabilities(), SafetyLimits())
 
 
 def run_ticks(rig: Rig, activations: np.ndarray, run_id: str = "contract-1",

@@ -70,7 +70,7 @@ def test_hello_describes_the_rig_and_the_limits(daemon: InProcessDaemon) -> None
     hello = daemon.request("hello")
     assert hello["rig"] == "fake" and hello["rate_hz"] == 78.0 and hello["max_ticks"] == 46800
     assert (hello["min_rate_hz"], hello["max_rate_hz"]) == (10.0, 200.0)  # the daemon's range
-    assert set(hello["features"]) == {"fault", "noise_seed"} and hello["estopped"] is False
+    assert set(hello["features"]) == {"fault", "feedback", "noise_seed"} and hello["estopped"] is False
     assert hello["max_message_bytes"] == MAX_MESSAGE_BYTES
     assert hello["max_fetch_rows"] == MAX_FETCH_ROWS
     assert len(hello["rig_config_hash"]) == 64
@@ -278,7 +278,7 @@ def test_the_details_of_start_run_refusals(daemon: InProcessDaemon) -> None:
                                           "rate_hz": float("nan")}).code == "bad_rate"
     feature = error_of(daemon, "start_run", {"run_id": "x", "activations": seq,
                                              "options": {"warp": 1}})
-    assert feature.details == {"option": "warp", "offered": ["fault", "noise_seed"]}
+    assert feature.details == {"option": "warp", "offered": ["fault", "feedback", "noise_seed"]}
     refused = error_of(daemon, "start_run", {"run_id": "x", "activations": seq,
                                              "options": {"fault": {"kind": "gremlins"}}})
     assert refused.code == "bad_option" and refused.details == {"option": "fault"}

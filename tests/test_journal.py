@@ -22,7 +22,7 @@ from pi_controller.journal import (
     summarise,
 )
 from pi_controller.loop import DONE
-from protocol.columns import ROW_DTYPE, empty_rows
+from protocol.columns import BASE_COLUMN_NAMES, FEEDBACK_COLUMNS, ROW_DTYPE, empty_rows
 from tests.fs import remount, tmpfs
 
 
@@ -53,6 +53,29 @@ def test_restart_recovers_a_crashed_run_and_truncates_a_partial_row(tmp_path: Pa
     summary = json.loads((tmp_path / "runs" / "crashed" / "summary.json").read_text())
     assert summary["fault"]["code"] == "daemon_crash" and summary["n_ticks"] == 20
     np.testing.assert_array_equal(reopened.read_rows("crashed", 5, 9)["tick"], [5, 6, 7, 8])
+
+
+def test_a_format_1_run_reads_back_with_nan_feedback_columns(tmp_path: Path) -> None:
+    """A journal written before feedback runs (23-column records, journal format 1)."""
+    old = np.dtype([(name, ROW_DTYPE[name]) for name in BASE_COLUMN_NAMES])
+    folder = tmp_path / "runs" / "old"
+    folder.mkdir(parents=True)
+    rows = np.zeros(6, dtype=old)
+    rows["tick"] = np.arange(6)
+    rows["hip_deg"] = 1.5
+    (folder / "rows.bin").write_bytes(rows.tobytes()[: -old.itemsize // 2])  # cut mid-record
+    np.save(folder / "activations.npy", np.full((6, 3), 0.5))
+    (folder / "meta.json").write_text(json.dumps({
+        "run_id": "old", "created": 1.0, "activations_sha256": "x", "n_ticks": 6,
+        "format_version": 1, "row_dtype": [[n, old[n].str] for n in BASE_COLUMN_NAMES]}))
+    record = Journal(tmp_path).get("old")
+    assert record is not None and record.state == "incomplete" and record.n_rows == 5
+    back = Journal(tmp_path).read_rows("old", 0, 5)
+    assert back.dtype == ROW_DTYPE
+    np.testing.assert_array_equal(back["tick"], np.arange(5))
+    assert (back["hip_deg"] == 1.5).all()
+    for name in FEEDBACK_COLUMNS:
+        assert np.isnan(back[name]).all()
 
 
 def test_retention_never_deletes_an_unfetched_run(tmp_path: Path) -> None:

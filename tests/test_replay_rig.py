@@ -227,7 +227,7 @@ def test_the_daemon_serves_a_recording_over_curve_exactly(recording: Path, tmp_p
     with LocalDaemon.start(tmp_path / "replay", keys, rig="replay", journal=journal) as daemon, \
             RigClient(daemon.endpoint, keys.client_keys(), timeout_s=30) as client:
         hello = client.hello()
-        assert hello["rig"] == "replay" and set(hello["features"]) == {"fault"}
+        assert hello["rig"] == "replay" and set(hello["features"]) == {"fault", "feedback"}
         for run_id in ("babble-40", "high", "faulted"):
             meta = json.loads((journal / "runs" / run_id / "meta.json").read_text())
             acts = np.load(journal / "runs" / run_id / "activations.npy")

@@ -51,7 +51,7 @@ def test_features_faults_and_bad_options(tmp_path: Path) -> None:
             sim_client(daemon) as client:
         hello = client.hello()
         assert set(hello["features"]) == {"scene", "continue_state", "perturbation", "fault",
-                                          "noise_seed"}
+                                          "noise_seed", "feedback"}
         assert hello["features"]["scene"]["choices"] == ["treadmill", "air"]
         assert hello["max_rate_hz"] == 500.0  # the rig's limit: 2 physics steps per tick
         acts = np.full((200, 3), 0.4)

@@ -11,7 +11,7 @@ import numpy as np
 from host_learner.errors import DataError
 from host_learner.logfile import read_log_csv
 from host_learner.session import SESSION_NAME, Session
-from protocol.columns import COLUMN_NAMES
+from protocol.columns import BASE_COLUMN_NAMES
 
 MAP_SUFFIX = ".pt"
 
@@ -62,8 +62,9 @@ def run_log(path: Path) -> RunLog:
         columns, summary = Session.open(session_dir).load_run(path.stem)
         return RunLog(path.stem, columns, summary)
     columns = read_log_csv(path)
-    missing = [name for name in COLUMN_NAMES if name not in columns]
+    missing = [name for name in BASE_COLUMN_NAMES if name not in columns]
     if missing:
         raise DataError(f"{path}: line 1: missing column(s) {', '.join(missing)} "
-                        f"(a run log has the {len(COLUMN_NAMES)} columns of docs/protocol.md §5)")
+                        f"(a run log has at least the {len(BASE_COLUMN_NAMES)} columns of "
+                        "docs/protocol.md §5)")
     return RunLog(path.stem, columns, None)

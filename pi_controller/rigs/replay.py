@@ -33,6 +33,7 @@ import numpy as np
 
 from pi_controller.config import DaemonConfig
 from pi_controller.errors import ConfigError, RigFault, RunRefused
+from pi_controller.journal import stored_dtype
 from pi_controller.rig import FeatureSpec, Rig, RigCapabilities, Sample
 from pi_controller.safety import clamp
 from protocol.columns import (
@@ -43,7 +44,7 @@ from protocol.columns import (
     FLAG_LATE,
     FLAG_OVERRUN,
     POWER,
-    ROW_DTYPE,
+    as_current_rows,
 )
 from protocol.messages import activations_hash
 
@@ -132,8 +133,12 @@ def _load_run(folder: Path) -> RecordedRun:
     if activations_hash(requested) != digest:
         raise ConfigError(f"{where}: its activations.npy does not hash to the activations_sha256 "
                           "of its meta.json; the recording is refused")
-    whole = len(raw) - len(raw) % ROW_DTYPE.itemsize  # a crash may leave part of a record
-    rows = np.frombuffer(raw[:whole], dtype=ROW_DTYPE).copy()
+    try:
+        dtype = stored_dtype(meta)
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError(f"{where}: meta.json lacks a valid 'row_dtype'") from None
+    whole = len(raw) - len(raw) % dtype.itemsize  # a crash may leave part of a record
+    rows = as_current_rows(np.frombuffer(raw[:whole], dtype=dtype).copy())
     applied, _ = clamp(requested, low, high)
     state = "incomplete" if summary is None else str(summary.get("state"))
     fault = None if summary is None else summary.get("fault")
