@@ -1,7 +1,9 @@
 #!/bin/sh
 # Install the Debian packages the deploy tests need on this machine: an OpenSSH server
 # (the stand-in Pi), the OpenSSH client, rsync, sudo (the deploy runs `sudo -n` on the Pi)
-# and systemd's analyzer (systemd-analyze verify).
+# and systemd's analyzer (systemd-analyze verify); and the off-screen OpenGL through which
+# MuJoCo renders `g2p animate --render mujoco` (EGL with Mesa's software rasteriser: no GPU
+# or display needed).
 # A no-op when everything is present; run as root otherwise (make test runs it).
 set -eu
 missing=""
@@ -10,6 +12,9 @@ command -v ssh >/dev/null 2>&1 || missing="$missing openssh-client"
 command -v rsync >/dev/null 2>&1 || missing="$missing rsync"
 command -v systemd-analyze >/dev/null 2>&1 || missing="$missing systemd"
 command -v sudo >/dev/null 2>&1 || missing="$missing sudo"
+for package in libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0; do
+    dpkg -s "$package" >/dev/null 2>&1 || missing="$missing $package"
+done
 [ -z "$missing" ] && exit 0
 if [ "$(id -u)" -ne 0 ]; then
     echo "system packages missing:$missing; install them as root: sudo apt-get install -y$missing" >&2

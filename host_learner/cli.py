@@ -54,6 +54,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("show", "show", "print one session's attempt table"),
     Command("report", "report", "figures and an HTML page of a session or sweep"),
     Command("replay", "replay", "re-run the learner over a recorded session"),
+    Command("animate", "animate", "a video of one recorded run: the leg, belt travel and activations"),
     Command("export", "export", "write a session's or a run's logs, or a map, in an open format"),
     Command("train-map", "train_map", "train an inverse map (kinematics → activations) and report "
                                       "its errors"),
@@ -107,7 +108,7 @@ DESCRIPTION = ("Teach a tendon-driven leg to move (the G2P algorithm): talk to i
                "stop the rig. `g2p demo` runs it all against a simulated rig.")
 
 #: Modules of the `host` extra (pyproject.toml): the learner's, not the daemon's.
-HOST_EXTRA_MODULES = frozenset({"scipy", "torch", "matplotlib", "sklearn"})
+HOST_EXTRA_MODULES = frozenset({"scipy", "torch", "matplotlib", "sklearn", "imageio_ffmpeg"})
 
 
 def _terminate(signum: int, frame: FrameType | None) -> None:

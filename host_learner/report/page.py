@@ -33,6 +33,7 @@ class Rendered:
     partial: bool
     headline: list[Headline]
     figures: list[Path]
+    videos: list[Path] = field(default_factory=list)  #: files beside the page, shown by name
     notes: list[str] = field(default_factory=list)
     numbers: dict[str, Any] = field(default_factory=dict)
     settings: dict[str, Any] = field(default_factory=dict)
@@ -40,7 +41,8 @@ class Rendered:
     def to_json(self, page: Path) -> dict[str, Any]:
         """The --json document of `g2p report`."""
         return {"kind": self.kind, "title": self.title, "partial": self.partial,
-                "html": str(page), "figures": [str(p) for p in self.figures], "notes": self.notes,
+                "html": str(page), "figures": [str(p) for p in self.figures],
+                "videos": [str(p) for p in self.videos], "notes": self.notes,
                 "numbers": self.numbers}
 
 
@@ -52,7 +54,7 @@ def write_page(rendered: Rendered, path: Path) -> Path:
         f"<title>{html.escape(rendered.title)}</title>",
         "<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}"
         "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 10px;"
-        "text-align:left}img{max-width:100%;display:block;margin:1em 0}"
+        "text-align:left}img,video{max-width:100%;display:block;margin:1em 0}"
         ".partial{background:#fff3cd;padding:0.6em;border:1px solid #e0c060}</style>",
         "</head><body>",
         f"<h1>{html.escape(rendered.title)}</h1>",
@@ -69,6 +71,11 @@ def write_page(rendered: Rendered, path: Path) -> Path:
         data = base64.b64encode(figure.read_bytes()).decode("ascii")
         parts.append(f'<figure><img alt="{html.escape(figure.stem)}" src="data:image/png;base64,{data}">'
                      f"<figcaption>{html.escape(figure.name)}</figcaption></figure>")
+    for video in rendered.videos:  # beside the page: a video inlined would make it heavy
+        name = html.escape(video.name)
+        player = (f'<img alt="{html.escape(video.stem)}" src="{name}">' if video.suffix == ".gif" else
+                  f'<video src="{name}" controls loop autoplay muted playsinline></video>')
+        parts.append(f"<figure>{player}<figcaption>{name}</figcaption></figure>")
     if rendered.settings:
         parts.append("<h2>Settings</h2><pre>"
                      f"{html.escape(json.dumps(rendered.settings, indent=1, sort_keys=True))}</pre>")

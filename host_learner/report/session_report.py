@@ -18,6 +18,10 @@ from host_learner.treadmill_config import TreadmillConfig
 
 #: A babbling sample counts as near a joint limit within this fraction of that joint's range.
 NEAR_LIMIT_FRACTION = 0.05
+#: The page's animation of the best attempt: a file beside it, its first seconds only (a
+#: sweep writes a report for each of its runs).
+ANIMATION_NAME = "best_attempt.mp4"
+ANIMATION_S = 4.0
 
 
 def render_treadmill_session(root: Path, summary: dict[str, Any] | None) -> Rendered:
@@ -40,6 +44,7 @@ def render_treadmill_session(root: Path, summary: dict[str, Any] | None) -> Rend
     elif not summary["crossed"]:
         notes.append(f"No attempt reached the {summary['threshold_mm']:g} mm threshold; the best "
                      "attempt shown is below it.")
+    videos = [best_attempt_animation(session, root / ANIMATION_NAME)] if attempts else []
     babble_map = next((e for e in events if e["kind"] == "babble_map"), None)
     babble_run = next((e for e in events if e["kind"] == "babble_run"), None)
     coverage = None
@@ -55,9 +60,20 @@ def render_treadmill_session(root: Path, summary: dict[str, Any] | None) -> Rend
     else:
         notes.append("No babbling run yet: no coverage figure.")
     return Rendered(title=f"Treadmill session {session.name}", kind="treadmill", partial=partial,
-                    headline=session_headline(summary, coverage), figures=figures, notes=notes,
+                    headline=session_headline(summary, coverage), figures=figures, videos=videos,
+                    notes=notes,
                     numbers={**summary, "babble_near_limit_fraction": coverage},
                     settings=session.meta["config"])
+
+
+def best_attempt_animation(session: Session, path: Path) -> Path:
+    """The first ANIMATION_S seconds of the best attempt as `g2p animate` draws them, at `path`."""
+    from host_learner.animation.animate import write_animation
+    from host_learner.animation.clip import choose_frames, load_clip
+
+    clip = load_clip(session, "best")
+    write_animation(clip, choose_frames(clip, ANIMATION_S), path)
+    return path
 
 
 def session_headline(summary: dict[str, Any], coverage: float | None) -> list[Headline]:
