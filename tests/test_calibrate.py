@@ -132,6 +132,10 @@ def test_calibrate_the_simulated_rig_writes_its_config(tmp_path: Path) -> None:
     with LocalDaemon.start(tmp_path / "d", keys, rig="sim", config=config) as daemon:
         out = g2p(daemon, "calibrate", "--yes", "--json")
         assert out.returncode == 0, out.stderr
+        # at half tension the sweeps end before the joints' stops: said, nothing written
+        half = g2p(daemon, "calibrate", "--yes", "--json", "--tension", "0.5", "--dry-run")
+        assert half.returncode == 0, half.stderr
+        assert any("no stop was reached" in w for w in json.loads(half.stdout)["warnings"])
         with daemon.client() as client:
             runs = [r["run_id"] for r in client.request("list_runs").body["runs"]]
     result = json.loads(out.stdout)
@@ -141,12 +145,15 @@ def test_calibrate_the_simulated_rig_writes_its_config(tmp_path: Path) -> None:
     for joint in ("hip", "knee"):
         low, high = result["limits_deg"][joint]
         assert low < result["zero_deg"][joint] < high
-    assert len(runs) == 1 + 3 + 6 and all(r.startswith("calibrate-") for r in runs)
+    assert len(runs) == 2 * (1 + 3 + 6) and all(r.startswith("calibrate-") for r in runs)
+    assert result["warnings"] == []  # at the babble's maximum every end reached its stop
     text = config.read_text()
     assert text.startswith("# the bench rig\n")
     written = load_config(config, {})
     assert list(written.safety.hip_deg) == pytest.approx(result["limits_deg"]["hip"], abs=0.01)
     assert list(written.safety.knee_deg) == pytest.approx(result["limits_deg"]["knee"], abs=0.01)
+    assert list(written.calibration.hip_deg) == pytest.approx(result["range_deg"]["hip"], abs=0.01)
+    assert result["range_deg"]["hip"][0] - result["limits_deg"]["hip"][0] == pytest.approx(5.0)
     assert result["written"]["written"]["encoders"].startswith("not applicable: the sim rig")
     backup = Path(result["written"]["backup"])
     assert backup.read_text() == '# the bench rig\n[rig]\nname = "sim"\n'
@@ -159,21 +166,23 @@ def test_calibrate_the_simulated_rig_writes_its_config(tmp_path: Path) -> None:
 def test_calibrate_bad_input_is_one_line(tmp_path: Path) -> None:
     keys = KeySet.create(tmp_path / "keys")
     with LocalDaemon.start(tmp_path / "d", keys, rig="fake") as daemon:  # no --config
-        tension = g2p(daemon, "calibrate", "--yes", "--tension", "0.1")
+        tension = g2p(daemon, "calibrate", "--yes", "--dry-run", "--tension", "0.1")
         assert tension.returncode == 1
         assert tension.stderr == ("g2p: error: --tension 0.1: must be above the idle tension 0.15 "
                                   "and at most 1.0\n")
-        no_tty = g2p(daemon, "calibrate")
+        no_tty = g2p(daemon, "calibrate", "--dry-run")
         assert no_tty.stderr == ("g2p: error: hold the leg at its zero posture and confirm: run in a "
                                  "terminal, or pass --yes\n")
-        no_config = g2p(daemon, "calibrate", "--yes")
+        no_config = g2p(daemon, "calibrate", "--yes")  # refused before anything moves
         assert no_config.returncode == 1
-        assert no_config.stderr == ("g2p: error: the daemon did not write the calibration: no_config: "
-                                    "this daemon was started without --config: there is no file to "
-                                    "write\n")
+        assert no_config.stderr == ("g2p: error: the daemon was started without --config, so it has "
+                                    "no file to keep a calibration in: restart it with --config FILE "
+                                    "(its [rig] table naming the rig), or measure only with "
+                                    "--dry-run\n")
         with daemon.client() as client:
+            assert client.request("list_runs").body["runs"] == []
             client.request("estop", {"reason": "test"})
-        stopped = g2p(daemon, "calibrate", "--yes")
+        stopped = g2p(daemon, "calibrate", "--yes", "--dry-run")
         assert stopped.stderr.startswith("g2p: error: the daemon's e-stop is latched")
 
 
