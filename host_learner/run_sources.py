@@ -22,6 +22,7 @@ import numpy as np
 
 from host_learner.client import RigClient, RunResult, scene_option
 from host_learner.errors import LearnerError
+from host_learner.operator import Operator
 from host_learner.progress import Reporter
 from host_learner.recording import Divergence, Recording, RecordingEnds, step_name
 from host_learner.session import Session
@@ -39,6 +40,9 @@ class RunRequest:
     retry: bool = True  #: retry a run that does not complete (replays of the best do not)
     options: Mapping[str, Any] | None = None  #: run options beyond the scene (a perturbation)
     name: str | None = None  #: how messages name the step (default: from `step`)
+    strike_s: tuple[float, float] | None = None
+    """A strike by hand is due (the rig has no perturbation option): its window, s after
+    the run starts; the operator is counted down to it before each try."""
 
     @property
     def label(self) -> str:
@@ -74,13 +78,15 @@ class LiveRuns:
     """The daemon behind `client`; faults and interruptions are logged in `session`."""
 
     def __init__(self, client: RigClient, session: Session, *, rate_hz: float,
-                 max_fault_retries: int, reporter: Reporter) -> None:
+                 max_fault_retries: int, reporter: Reporter, operator: Operator | None = None) -> None:
         self.client = client
         self.session = session
         self.rate_hz = rate_hz
         self.max_fault_retries = max_fault_retries
         self.report = reporter
         self.offered = session.meta["hello"].get("features", {})
+        #: asks for a scene or a strike the rig cannot give (default: says so, asks nothing)
+        self.operator = operator or Operator(self.offered, yes=True)
 
     def run(self, request: RunRequest) -> Answer:
         """Run until a run of the step completes (or once, without `retry`: a replay of the
@@ -119,7 +125,11 @@ class LiveRuns:
             suffix += 1
 
     def _once(self, request: RunRequest, run_id: str) -> RunResult:
-        """One run of the request under `run_id` (re-sent, the daemon answers a run it has)."""
+        """One run of the request under `run_id` (re-sent, the daemon answers a run it has),
+        after the operator has done what the rig cannot (host_learner/operator.py)."""
+        self.operator.place(request.scene)
+        if request.strike_s is not None:
+            self.operator.strike(f"run {run_id}", request.strike_s)
         noise = ({"noise_seed": noise_seed(self.session, request.run_id)}
                  if "noise_seed" in self.offered else {})
         return self.client.run(run_id, request.activations,

@@ -32,6 +32,7 @@ from host_learner.client import RigClient
 from host_learner.dataset import Accumulator, kinematics_and_activations_from_log
 from host_learner.experiment_log import SessionLog
 from host_learner.map_config import MapConfig
+from host_learner.operator import Operator
 from host_learner.progress import Reporter
 from host_learner.recording import Recording
 from host_learner.run_sources import RunRequest, RunSource
@@ -222,7 +223,8 @@ class TreadmillExperiment:
 
 
 def live_experiment(client: RigClient, session: Session, config: TreadmillConfig,
-                    reporter: Reporter | None = None) -> TreadmillExperiment:
+                    reporter: Reporter | None = None,
+                    operator: Operator | None = None) -> TreadmillExperiment:
     """The experiment against a daemon, from wherever `session` is: the steps it has
     recorded are recomputed and checked (maps read back, runs from its files, activations
     within RESUME_ATOL), the rest run on the daemon and are written."""
@@ -231,7 +233,7 @@ def live_experiment(client: RigClient, session: Session, config: TreadmillConfig
     reporter = reporter or Reporter(quiet=True)
     recording = Recording(session)
     live = LiveRuns(client, session, rate_hz=config.rate_hz,
-                    max_fault_retries=config.max_fault_retries, reporter=reporter)
+                    max_fault_retries=config.max_fault_retries, reporter=reporter, operator=operator)
     runs = ResumingRuns(RecordedRuns(recording, atol=RESUME_ATOL), live)
     log = SessionLog(session, recording, reporter, threshold_mm=config.search.threshold_mm)
     return TreadmillExperiment(session, config, runs, log, MapMaker(config.map, reporter, session))

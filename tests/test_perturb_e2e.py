@@ -76,6 +76,27 @@ def test_a_small_perturbation_experiment_writes_figures_and_summary(tmp_path: Pa
     angles = load_angles(Session.open(session_dir), ids)
     again = poincare.analyse(angles, 80, (6, 8), bootstrap=100)
     assert np.allclose(again.magnitudes, magnitudes)
+    # and so does `g2p perturb analyse`, which writes nothing; a looser tolerance returns
+    # no later; a window the runs do not hold and a session of another kind are one line
+    files = sorted(p.relative_to(session_dir) for p in session_dir.rglob("*"))
+    analysed = subprocess.run(g2p("perturb", "analyse", str(session_dir), "--json"),
+                              capture_output=True, text=True, timeout=120)
+    assert analysed.returncode == 0, analysed.stderr
+    rerun = json.loads(analysed.stdout)
+    assert rerun["return_cycles"] == summary["return_cycles"]
+    assert np.allclose(rerun["stability"]["multipliers"], magnitudes)
+    loose = json.loads(subprocess.run(g2p("air", "perturb", "analyse", str(session_dir),
+                                          "--tolerance-deg", "10", "--json"),
+                                      capture_output=True, text=True, timeout=120).stdout)
+    assert all(b <= a for a, b in zip(rerun["return_cycles"], loose["return_cycles"], strict=True))
+    assert loose["tolerance_deg"] == 10
+    wide = subprocess.run(g2p("perturb", "analyse", str(session_dir), "--window", "6", "12"),
+                          capture_output=True, text=True, timeout=120)
+    assert wide.returncode == 1 and wide.stderr.startswith("g2p: error: --window 6 12: ")
+    other = subprocess.run(g2p("perturb", "analyse", str(session_dir / "runs")),
+                           capture_output=True, text=True, timeout=120)
+    assert other.returncode == 1 and len(other.stderr.strip().splitlines()) == 1
+    assert sorted(p.relative_to(session_dir) for p in session_dir.rglob("*")) == files
     events = [e for e in Session.open(session_dir).events()
               if e["kind"] == "air_step" and e["step"].startswith("struck run ")]
     assert [e["run_id"] for e in events] == ids

@@ -120,6 +120,20 @@ class PerturbResult:
         }
 
 
+def analyse_session(session: Session, settings: PerturbSettings
+                    ) -> tuple[list[StruckRun], poincare.Stability]:
+    """The analysis rerun over a perturb session's struck runs as stored (every one there
+    is, so a session stopped part-way is analysed as far as it went), with `settings`'
+    window, tolerance and bootstrap; each run's requested strike as it was sent."""
+    sent = {e["run_id"]: e["options"] for e in session.events() if e["kind"] == "air_run"}
+    ids = [run_id for run_id in run_ids(session.name, settings.runs) if run_id in sent]
+    if len(ids) < 2:
+        raise poincare.StabilityError(f"{session.root} holds {len(ids)} struck run(s): the "
+                                      "analysis needs 2 at least")
+    requested = [sent[run_id].get("perturbation") for run_id in ids]
+    return analyse(load_angles(session, ids), ids, requested, settings)
+
+
 def run_ids(session_name: str, runs: int) -> list[str]:
     """The struck runs' ids: `<session>-p01` … (the Task A part is `<session>-r00-…`)."""
     return [f"{session_name}-p{i:02d}" for i in range(1, runs + 1)]
@@ -134,6 +148,7 @@ def run_perturb(runner: AirRunner, seed: int, settings: PerturbSettings) -> Pert
     if not offered:
         runner.note(f"the rig has no perturbation option: strike the limb by hand between "
                     f"{first / rate:.2f} s and {(last + 1) / rate:.2f} s into each run")
+        runner.strike_by_hand((first / rate, (last + 1) / rate))
     requested: list[dict[str, Any] | None] = []
     ids = run_ids(runner.session.name, settings.runs)
     for i in runner.steps("strikes", settings.runs):
@@ -142,6 +157,7 @@ def run_perturb(runner: AirRunner, seed: int, settings: PerturbSettings) -> Pert
         runner.execute(run_id, replicate.kinematics, replicate.inverse_map,
                        {"perturbation": strike} if strike is not None else None)
         requested.append(strike)
+    runner.strike_by_hand(None)
     angles = load_angles(runner.session, ids)
     runs, stability = analyse(angles, ids, requested, settings)
     for run in runs:

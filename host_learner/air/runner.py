@@ -33,6 +33,7 @@ from host_learner.air.log import AirLog
 from host_learner.babble import babble_sequence
 from host_learner.client import RigClient
 from host_learner.dataset import Accumulator, kinematics_and_activations_from_log
+from host_learner.operator import Operator
 from host_learner.progress import Reporter
 from host_learner.recording import Recording
 from host_learner.run_sources import RunRequest, RunSource
@@ -87,6 +88,7 @@ class AirRunner:
         self.runs = runs
         self.log = log
         self.report = reporter or Reporter(quiet=True)
+        self.hand_strike_s: tuple[float, float] | None = None
         self._bar: Any = None  # the tqdm bar of `steps`, while one runs
         self._last_postfix = 0.0
         self._runs = 0  #: runs asked for so far: the place of the next one is _runs + 1
@@ -225,13 +227,19 @@ class AirRunner:
             options: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
         """Run activations (N×3) with the scene and any further `options` through the run
         source (retrying a fault as the treadmill does), store the log and its `air_run`
-        event once, and return the log."""
+        event once, and return the log. A strike by hand announced with `strike_by_hand`
+        applies to this run."""
         self._runs += 1
         request = RunRequest(self._runs, run_id, activations, self.config.scene, options=options,
-                             name=f"run {run_id}", retry=True)
+                             name=f"run {run_id}", retry=True, strike_s=self.hand_strike_s)
         result = self.runs.run(request).result
         self.log.run(self._runs, result, options or {})
         return result.columns
+
+    def strike_by_hand(self, window_s: tuple[float, float] | None) -> None:
+        """The window, s after a run starts, in which the operator strikes the runs that
+        follow (None: no strike by hand)."""
+        self.hand_strike_s = window_s
 
     def record(self, step: str, **numbers: Any) -> None:
         """A step's numbers (`step` names it, e.g. "replicate 3"): written once, and compared
@@ -257,7 +265,7 @@ def drop_transient(desired: np.ndarray, actual: np.ndarray,
 
 
 def live_air_runner(client: RigClient, session: Session, config: AirConfig,
-                    reporter: Reporter | None = None) -> AirRunner:
+                    reporter: Reporter | None = None, operator: Operator | None = None) -> AirRunner:
     """An air experiment against a daemon, from wherever `session` is: the runs it has
     recorded answer from its files (activations within RESUME_ATOL of the recomputed ones),
     its saved maps are read back, the rest runs on the daemon and is written. (The opener,
@@ -267,7 +275,7 @@ def live_air_runner(client: RigClient, session: Session, config: AirConfig,
     reporter = reporter or Reporter(quiet=True)
     recording = Recording(session)
     live = LiveRuns(client, session, rate_hz=config.rate_hz,
-                    max_fault_retries=config.max_fault_retries, reporter=reporter)
+                    max_fault_retries=config.max_fault_retries, reporter=reporter, operator=operator)
     return AirRunner(session, config, ResumingRuns(RecordedRuns(recording, atol=RESUME_ATOL), live),
                      AirLog(session, recording), reporter)
 

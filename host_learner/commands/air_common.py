@@ -20,6 +20,7 @@ from host_learner.air.config import (
     check_limits,
 )
 from host_learner.client import RigClient
+from host_learner.commands.rig_args import add_yes_arg
 from host_learner.errors import ConfigError, LearnerError
 from host_learner.profiles import apply_profile, options_under
 from host_learner.session import Session, SessionError
@@ -64,6 +65,7 @@ def add_air_args(parser: argparse.ArgumentParser, *, features: bool = True,
     parser.add_argument("--json", action="store_true",
                         help="print the summary as one JSON object (progress stays on stderr)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    add_yes_arg(parser)
 
 
 #: One of --feature-bounds: a fraction of the babbling range's half-span.
@@ -204,14 +206,16 @@ def run_experiment(args: argparse.Namespace, config: AirConfig, kind: str, setti
     from host_learner.air.experiments import AIR_EXPERIMENTS, run_air
     from host_learner.air.runner import live_air_runner
     from host_learner.commands.rig_args import connect
+    from host_learner.operator import Operator
     from host_learner.progress import Reporter
 
     t0 = time.monotonic()
     with connect(args) as client:
+        operator = Operator.for_rig(client.hello(), yes=args.yes)
         session, config, settings = open_air_session(client, root, args, config, kind, settings,
                                                      check)
-        summary = run_air(live_air_runner(client, session, config, Reporter(quiet=args.quiet)),
-                          kind, settings, t0)
+        runner = live_air_runner(client, session, config, Reporter(quiet=args.quiet), operator)
+        summary = run_air(runner, kind, settings, t0)
     emit(summary, args.json, AIR_EXPERIMENTS[kind].headline(summary))
     return 0
 

@@ -115,3 +115,10 @@ def connection_argv(args: Any) -> list[str]:
     if args.pi_key is not None:
         words += ["--pi-key", str(args.pi_key)]
     return words
+
+
+def add_yes_arg(parser: argparse.ArgumentParser) -> None:
+    """--yes: do not ask the operator for what the rig cannot do (host_learner/operator.py)."""
+    parser.add_argument("--yes", action="store_true",
+                        help="on a rig without scenes, do not ask the operator to move the "
+                             "carriage between the air and the belt (it is set by other means)")

@@ -16,10 +16,11 @@ from pathlib import Path
 from typing import Any
 
 from host_learner.client import RigClient
-from host_learner.commands.rig_args import add_rig_args, connect, connection_argv
+from host_learner.commands.rig_args import add_rig_args, add_yes_arg, connect, connection_argv
 from host_learner.cycle_shape import CYCLE_OPTIONS, CycleShape
 from host_learner.errors import ConfigError
 from host_learner.map_config import DEFAULT_LAG_TICKS
+from host_learner.operator import Operator
 from host_learner.profiles import apply_profile, options_under
 from host_learner.progress import Reporter
 from host_learner.recording import Divergence
@@ -65,7 +66,8 @@ def add_search_args(parser: argparse.ArgumentParser, *, search: bool = True) -> 
     if search:
         add_options(parser, TreadmillConfig, ("refine",))
     add_options(parser, TreadmillConfig, ("lag_ticks",),
-                default_note=f"{DEFAULT_LAG_TICKS}; with --babble-session, that session's")
+                default_note=f"the rig's calibrated lag, else {DEFAULT_LAG_TICKS}; with "
+                             "--babble-session, that session's")
     if search:
         add_options(parser, SearchConfig, SEARCH_OPTIONS)
         add_cycle_args(parser)
@@ -73,6 +75,7 @@ def add_search_args(parser: argparse.ArgumentParser, *, search: bool = True) -> 
                         help="training samples each Levenberg–Marquardt epoch builds JᵀJ from; "
                              f"0: all of them, exact LM (default {_default_curvature_samples()})")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    add_yes_arg(parser)
 
 
 #: The search's settings `g2p treadmill` takes as options.
@@ -163,11 +166,13 @@ def resume_command(args: argparse.Namespace, root: Path) -> list[str]:
 def run_session(client: RigClient, args: argparse.Namespace, reporter: Reporter) -> Session:
     """Open the session against the daemon (its hello first: a bad key or a dead daemon
     fails before torch is imported), then run the experiment to its end."""
-    session, config = open_treadmill_session(session_request(args), client.hello())
+    hello = client.hello()
+    operator = Operator.for_rig(hello, yes=args.yes)
+    session, config = open_treadmill_session(session_request(args), hello)
     args.resume_command = resume_command(args, session.root)
     from host_learner.treadmill import live_experiment  # torch, only once the daemon answered
 
-    experiment = live_experiment(client, session, config, reporter)
+    experiment = live_experiment(client, session, config, reporter, operator)
     try:
         if args.babble_only:
             experiment.babble()
