@@ -53,6 +53,7 @@ COMMANDS: tuple[Command, ...] = (
             "the rig"),
     Command("calibrate", "calibrate", "zero the joints, check directions, find limits", "the rig"),
     Command("jog", "jog", "drive the activations from the keyboard", "the rig"),
+    Command("pull", "pull", "copy runs from the daemon's journal to this computer", "the rig"),
     Command("demo", "demo", "simulated daemon + a full treadmill session", "experiments"),
     Command("babble", "treadmill", "babble and train the babble-only map", "experiments"),
     Command("treadmill", "treadmill", "babble, then search for treadmill propulsion",

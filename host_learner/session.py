@@ -52,6 +52,19 @@ def read_json(path: Path, missing: str = "") -> Any:
         raise SessionError(f"{path} is corrupt: {exc}") from None
 
 
+def write_run(folder: Path, run_id: str, columns: dict[str, np.ndarray],
+              summary: dict[str, Any]) -> Path:
+    """A run as a session keeps it: `RUN_ID.csv` (the log, docs/sessions.md) and
+    `RUN_ID.json` (its row count and the daemon's summary), each written atomically, the
+    log first (a summary names a whole log). Returns the log's path."""
+    csv_path = folder / f"{run_id}.csv"
+    write_atomic(csv_path, log_csv_text(columns))
+    info = {"format": "g2p-run-log", "format_version": LOG_FORMAT, "run_id": run_id,
+            "rows": len(next(iter(columns.values()))), "summary": summary}
+    write_atomic(folder / f"{run_id}.json", json.dumps(info, indent=1, sort_keys=True))
+    return csv_path
+
+
 class Session:
     """Open with `create` (a new directory) or `open` (an existing one, for resume)."""
 
@@ -214,15 +227,9 @@ class Session:
 
     def store_run(self, run_id: str, columns: dict[str, np.ndarray], summary: dict[str, Any]) -> Path:
         """Write a run's log and summary once (a run already stored is kept as it is)."""
-        csv_path = self.runs_dir / f"{run_id}.csv"
-        json_path = self.runs_dir / f"{run_id}.json"
-        if json_path.exists():
-            return csv_path
-        write_atomic(csv_path, log_csv_text(columns))
-        info = {"format": "g2p-run-log", "format_version": LOG_FORMAT, "run_id": run_id,
-                "rows": len(next(iter(columns.values()))), "summary": summary}
-        write_atomic(json_path, json.dumps(info, indent=1, sort_keys=True))
-        return csv_path
+        if (self.runs_dir / f"{run_id}.json").exists():
+            return self.runs_dir / f"{run_id}.csv"
+        return write_run(self.runs_dir, run_id, columns, summary)
 
     def load_run(self, run_id: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """A stored run's columns and summary; a missing or truncated log is a SessionError."""
