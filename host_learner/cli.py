@@ -51,6 +51,8 @@ COMMANDS: tuple[Command, ...] = (
             "the rig"),
     Command("clear-estop", "stop", "unlatch the e-stop (outputs stay off until the next run)",
             "the rig"),
+    Command("bringup", "bringup", "a new rig, one guided pass: devices, calibration, lag, "
+                                  "cycle and belt directions", "the rig"),
     Command("calibrate", "calibrate", "zero the joints, check directions, find limits", "the rig"),
     Command("jog", "jog", "drive the activations from the keyboard", "the rig"),
     Command("pull", "pull", "copy runs from the daemon's journal to this computer", "the rig"),

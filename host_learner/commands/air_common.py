@@ -22,6 +22,7 @@ from host_learner.air.config import (
 from host_learner.client import RigClient
 from host_learner.commands.rig_args import add_yes_arg
 from host_learner.errors import ConfigError, LearnerError
+from host_learner.operator import Operator
 from host_learner.profiles import apply_profile, options_under
 from host_learner.session import Session, SessionError
 from host_learner.settings import SettingError, add_options, dest_of
@@ -117,14 +118,14 @@ def session_root(args: argparse.Namespace, kind: str) -> Path:
 def open_air_session(client: RigClient, root: Path, args: argparse.Namespace, config: AirConfig,
                      kind: str, settings: Any,
                      check: Callable[[Any, dict[str, Any]], None] | None = None
-                     ) -> tuple[Session, AirConfig, Any]:
+                     ) -> tuple[Session, AirConfig, Any, Operator]:
     """The experiment's session after the daemon answered hello: created with `config` and
     the experiment's own `settings`, under the rig's measured lag and joint range where
     their options were not given (host_learner/rig_defaults.py), then `check`ed with the
-    hello reply; or with
-    --resume the recorded one, whose settings win; or created holding --babble-session's
-    babble and map 0. Returns the session and the settings it runs with. Every check runs
-    before anything is created; the command that continues the session is set on `args`."""
+    hello reply; or with --resume the recorded one, whose settings win; or created holding
+    --babble-session's babble and map 0. Returns the session, the settings it runs with
+    and the rig's operator (host_learner/operator.py). Every check runs before anything is
+    created; the command that continues the session is set on `args`."""
     from host_learner.air.experiments import AIR_EXPERIMENTS
     from host_learner.treadmill_session import babble_source, check_resumable, import_babble
 
@@ -139,13 +140,16 @@ def open_air_session(client: RigClient, root: Path, args: argparse.Namespace, co
         if session.written_format < 2:
             raise SessionError(format_1_air(session, "resumed"))
         recorded = session.meta["config"]
-        check_resumable(session, client.hello(), allow_changed=args.allow_changed)
+        hello = client.hello()
+        operator = Operator.for_rig(hello, yes=args.yes)
+        check_resumable(session, hello, allow_changed=args.allow_changed)
         args.resume_command = resume_command(args, root)
-        return session, AirConfig.from_dict(recorded), experiment.read_settings(recorded)
+        return session, AirConfig.from_dict(recorded), experiment.read_settings(recorded), operator
     from host_learner.rig_defaults import with_rig_lag, with_rig_limits
 
     source = None
     hello = client.hello()
+    operator = Operator.for_rig(hello, yes=args.yes)
     config = with_rig_lag(config, hello, given=getattr(args, dest_of(AirConfig, "lag_ticks")) is not None,
                           profile=config.profile)
     settings = with_rig_limits(settings, hello, given=getattr(args, "joint_limits", None) is not None)
@@ -160,7 +164,7 @@ def open_air_session(client: RigClient, root: Path, args: argparse.Namespace, co
     if source is not None:
         import_babble(source, session)
     args.resume_command = resume_command(args, root)
-    return session, config, settings
+    return session, config, settings, operator
 
 
 def resume_command(args: argparse.Namespace, root: Path) -> list[str]:
@@ -206,14 +210,12 @@ def run_experiment(args: argparse.Namespace, config: AirConfig, kind: str, setti
     from host_learner.air.experiments import AIR_EXPERIMENTS, run_air
     from host_learner.air.runner import live_air_runner
     from host_learner.commands.rig_args import connect
-    from host_learner.operator import Operator
     from host_learner.progress import Reporter
 
     t0 = time.monotonic()
     with connect(args) as client:
-        operator = Operator.for_rig(client.hello(), yes=args.yes)
-        session, config, settings = open_air_session(client, root, args, config, kind, settings,
-                                                     check)
+        session, config, settings, operator = open_air_session(client, root, args, config, kind,
+                                                               settings, check)
         runner = live_air_runner(client, session, config, Reporter(quiet=args.quiet), operator)
         summary = run_air(runner, kind, settings, t0)
     emit(summary, args.json, AIR_EXPERIMENTS[kind].headline(summary))

@@ -166,9 +166,10 @@ def resume_command(args: argparse.Namespace, root: Path) -> list[str]:
 def run_session(client: RigClient, args: argparse.Namespace, reporter: Reporter) -> Session:
     """Open the session against the daemon (its hello first: a bad key or a dead daemon
     fails before torch is imported), then run the experiment to its end."""
+    request = session_request(args)  # the settings' checks first: no daemon needed for those
     hello = client.hello()
     operator = Operator.for_rig(hello, yes=args.yes)
-    session, config = open_treadmill_session(session_request(args), hello)
+    session, config = open_treadmill_session(request, hello)
     args.resume_command = resume_command(args, session.root)
     from host_learner.treadmill import live_experiment  # torch, only once the daemon answered
 
