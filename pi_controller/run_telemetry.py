@@ -7,6 +7,7 @@ list in a test).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -67,4 +68,7 @@ class TelemetryPublisher:
                 "power_w": [float(row[f"power_m{m}_w"]) for m in range(3)],
                 "lateness_ms": float(row["lateness_ms"]),
             })
+            desired = (float(row["des_hip_deg"]), float(row["des_knee_deg"]))
+            if all(math.isfinite(d) for d in desired):  # a feedback run's desired angles
+                body["des_hip_deg"], body["des_knee_deg"] = desired
         self.send(Envelope("telemetry", body).encode())
