@@ -27,7 +27,7 @@ setup: ## create .venv and install everything (host, pi, sim, cluster, test and 
 setup-demo: ## create .venv with only what the demo needs (host, sim)
 	@$(SETUP) host,sim
 
-system-packages: ## the Debian packages the tests need (sshd, rsync, sudo, systemd-analyze; EGL for MuJoCo)
+system-packages: ## the Debian packages the tests need (sshd, rsync, sudo, systemd-analyze; EGL for MuJoCo; chromium)
 	@sh deploy/system-packages.sh
 
 test: setup system-packages ## the full suite, end-to-end tests included (about 9 min on 2 cores)

@@ -71,6 +71,8 @@ COMMANDS: tuple[Command, ...] = (
     Command("replay", "replay", "re-run the learner over a recorded session", "sessions and maps"),
     Command("animate", "animate", "a video of one recorded run: the leg, belt travel and "
                                   "activations", "sessions and maps"),
+    Command("view", "view", "a page on localhost: a run live from telemetry, or a recorded "
+                            "session scrubbed", "sessions and maps"),
     Command("export", "export", "write a session's or a run's logs, or a map, in an open format",
             "sessions and maps"),
     Command("lag-scan", "lag_scan", "measure the activation-to-kinematics lag from a session's "

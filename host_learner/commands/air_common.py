@@ -25,6 +25,7 @@ from host_learner.profiles import apply_profile, options_under
 from host_learner.session import Session, SessionError
 from host_learner.settings import SettingError, add_options, dest_of
 from host_learner.treadmill_session import check_session_name, default_root
+from host_learner.view.live import add_view_args, experiment_view
 from protocol.cli_args import number, seed_int
 
 T = TypeVar("T")
@@ -64,6 +65,7 @@ def add_air_args(parser: argparse.ArgumentParser, *, features: bool = True,
     parser.add_argument("--json", action="store_true",
                         help="print the summary as one JSON object (progress stays on stderr)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    add_view_args(parser)
 
 
 #: One of --feature-bounds: a fraction of the babbling range's half-span.
@@ -198,8 +200,8 @@ def run_experiment(args: argparse.Namespace, config: AirConfig, kind: str, setti
                    check: Callable[[Any, dict[str, Any]], None] | None = None) -> int:
     """The one path of every air command once its options are checked: the session (new,
     resumed or reusing a babble; `check` sees a new one's settings before it is made), the
-    experiment's steps on the daemon, its figures and summary, the headline printed (or
-    the summary as JSON)."""
+    experiment's steps on the daemon (with --view, the view serving beside them), its
+    figures and summary, the headline printed (or the summary as JSON)."""
     root = session_root(args, kind)
     from host_learner.air.experiments import AIR_EXPERIMENTS, run_air
     from host_learner.air.runner import live_air_runner
@@ -207,7 +209,7 @@ def run_experiment(args: argparse.Namespace, config: AirConfig, kind: str, setti
     from host_learner.progress import Reporter
 
     t0 = time.monotonic()
-    with connect(args) as client:
+    with connect(args) as client, experiment_view(args, client, root):
         session, config, settings = open_air_session(client, root, args, config, kind, settings,
                                                      check)
         summary = run_air(live_air_runner(client, session, config, Reporter(quiet=args.quiet)),

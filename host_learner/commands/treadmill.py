@@ -28,6 +28,7 @@ from host_learner.session import Session, SessionError
 from host_learner.settings import add_options
 from host_learner.treadmill_config import TreadmillConfig
 from host_learner.treadmill_session import SessionRequest, default_root, open_treadmill_session
+from host_learner.view.live import add_view_args, experiment_view
 from protocol.cli_args import non_negative_int, seed_int
 
 
@@ -55,6 +56,7 @@ def add_session_args(parser: argparse.ArgumentParser, *, search: bool = True,
                         help="at the end print one JSON object (session, report, state and the "
                              "summary `g2p show --json` gives) instead of the closing lines; "
                              "progress still goes to stderr")
+    add_view_args(parser)
     add_search_args(parser, search=search)
 
 
@@ -162,20 +164,23 @@ def resume_command(args: argparse.Namespace, root: Path) -> list[str]:
 
 def run_session(client: RigClient, args: argparse.Namespace, reporter: Reporter) -> Session:
     """Open the session against the daemon (its hello first: a bad key or a dead daemon
-    fails before torch is imported), then run the experiment to its end."""
-    session, config = open_treadmill_session(session_request(args), client.hello())
-    args.resume_command = resume_command(args, session.root)
-    from host_learner.treadmill import live_experiment  # torch, only once the daemon answered
+    fails before torch is imported), then run the experiment to its end; with --view, the
+    view serves beside it (its port is taken before the session is made)."""
+    request = session_request(args)
+    with experiment_view(args, client, request.root):
+        session, config = open_treadmill_session(request, client.hello())
+        args.resume_command = resume_command(args, session.root)
+        from host_learner.treadmill import live_experiment  # torch, once the daemon answered
 
-    experiment = live_experiment(client, session, config, reporter)
-    try:
-        if args.babble_only:
-            experiment.babble()
-            return session
-        state = experiment.run()
-    except Divergence as exc:
-        raise SessionError(f"{session.root} cannot be resumed: recomputing its record, {exc} "
-                           f"(`g2p replay {session.root}` shows the same)") from None
+        experiment = live_experiment(client, session, config, reporter)
+        try:
+            if args.babble_only:
+                experiment.babble()
+                return session
+            state = experiment.run()
+        except Divergence as exc:
+            raise SessionError(f"{session.root} cannot be resumed: recomputing its record, {exc} "
+                               f"(`g2p replay {session.root}` shows the same)") from None
     crossed = f"crossed {config.search.threshold_mm:g} mm at attempt {state.crossed_at}" \
         if state.crossed_at else "never crossed the threshold"
     reporter.line(f"{state.phase}: {state.attempts} attempts, {crossed}, best "
