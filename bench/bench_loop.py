@@ -13,7 +13,9 @@ fetches. Then, side by side in this one bench run:
   {rig}_78hz_60s_loaded    the same 60 s with three client processes beside it: one
                            fetching the stored run back to back (each fetch three
                            requests of ≤ 10,000 rows), one subscribed to telemetry, one
-                           polling status at 20 Hz. Floor: lateness p99 ≤ 0.5 ms, and
+                           polling status at 20 Hz (G2P_BENCH_VIEW=1 adds a fourth: the
+                           view's server with a headless Chromium page open on it, drawing
+                           the telemetry, docs/view.md). Floor: lateness p99 ≤ 0.5 ms, and
                            ≤ 1.5× the no-load p99;
   {rig}_78hz_60s_loaded_stalls   the loaded run's overruns and late ticks against the
                            stall probe. Floor: no overrun the probe did not also see;
@@ -68,7 +70,8 @@ IDLE_TENSION = 0.15
 P99_FLOOR_MS = 0.5  #: the floor on the loaded run's lateness p99
 RATIO_FLOOR = 1.5  #: the floor on loaded p99 / no-load p99
 SUSTAINED_P99_MS = 2.0  #: a rate is sustained with no overrun and p99 under this
-LOAD_ROLES = ("fetch", "telemetry", "status")
+LOAD_ROLES = ("fetch", "telemetry", "status") + (("view",) if os.environ.get("G2P_BENCH_VIEW") == "1"
+                                                 else ())
 
 #: The fake rig allows up to 1000 Hz; the daemon's default cap is 200 Hz.
 FAKE_CONFIG = "[run]\nmax_rate_hz = 1000.0\n"
@@ -245,7 +248,8 @@ def bench_rig(rig: str, config: Path, workdir: Path) -> list[dict[str, Any]]:
             p99_over_no_load=round(ratio, 3),
             floor_met=loaded.p99_ms <= P99_FLOOR_MS and ratio <= RATIO_FLOOR,
             floor=f"78 Hz for {MAIN_S:g} s while a client fetches the {STORED_ROWS}-row run "
-                  f"back to back, one subscribes to telemetry and one polls status at 20 Hz: "
+                  f"back to back, one subscribes to telemetry and one polls status at 20 Hz"
+                  f"{', a view page open' if 'view' in LOAD_ROLES else ''}: "
                   f"lateness p99 ≤ {P99_FLOOR_MS:g} ms and ≤ {RATIO_FLOOR:g}× the no-load p99 "
                   f"(p99 {loaded.p99_ms:.4f} ms, no load {quiet.p99_ms:.4f} ms, "
                   f"{ratio:.2f}×)"),

@@ -74,7 +74,8 @@ def probe_main(conn: Connection, stop: Event) -> None:
 def load_main(role: str, endpoint: str, keys: Any, run_id: str, conn: Connection,
               stop: Event) -> None:
     """A client loading the server: "fetch" (the whole of `run_id`, back to back),
-    "telemetry" (subscribed, counting messages) or "status" (polled at STATUS_HZ)."""
+    "telemetry" (subscribed, counting messages), "status" (polled at STATUS_HZ) or "view"
+    (the view's server subscribed, a headless Chromium page drawing from it)."""
     try:
         conn.send(_load(role, endpoint, keys, run_id, stop))
     except Exception as exc:  # reported by bench_loop, which fails the measurement
@@ -86,6 +87,8 @@ def _load(role: str, endpoint: str, keys: Any, run_id: str, stop: Event) -> dict
     from protocol.telemetry import TelemetrySubscriber
 
     counts: dict[str, Any] = {"role": role}
+    if role == "view":
+        return counts | _view(_telemetry_endpoint(endpoint, keys), keys.client_keys(), stop)
     if role == "telemetry":
         sub = TelemetrySubscriber(_telemetry_endpoint(endpoint, keys), keys.client_keys())
         messages = 0
@@ -112,6 +115,29 @@ def _load(role: str, endpoint: str, keys: Any, run_id: str, stop: Event) -> dict
         counts |= {"fetches" if role == "fetch" else "requests": done, "rows": rows,
                    "median_s": float(np.median(busy_s)) if busy_s else None}
     return counts
+
+
+def _view(endpoint: str, keys: Any, stop: Event) -> dict[str, Any]:
+    """The view (host_learner/view) on `endpoint`'s telemetry with a page open until `stop`:
+    the page's counts of messages received and samples drawn, and the median and p95 of
+    its publication-to-draw latency, ms."""
+    from host_learner.view.feed import TelemetryFeed
+    from host_learner.view.server import ViewServer
+    from tests.view_browser import browser_page
+
+    server = ViewServer(0, TelemetryFeed(endpoint, keys), None)
+    server.start()
+    try:
+        with browser_page() as page:
+            page.goto(server.url)
+            stop.wait()
+            stats = page.evaluate("window.g2pView.stats")
+    finally:
+        server.stop()
+    latency = np.asarray(stats["latencies_ms"]) if stats["latencies_ms"] else np.zeros(1)
+    return {"received": stats["received"], "drawn": stats["drawn"], "missed": stats["missed"],
+            "latency_p50_ms": float(np.median(latency)),
+            "latency_p95_ms": float(np.percentile(latency, 95))}
 
 
 def _telemetry_endpoint(endpoint: str, keys: Any) -> str:

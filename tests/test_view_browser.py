@@ -1,6 +1,6 @@
 """`g2p view` in a real headless browser: a recorded session opens and scrubs, and during a
-simulated run (the daemon a real process with CURVE, on the real clock) data arrives, the
-plots move, and each sample's publication-to-draw latency is measured.
+simulated feedback run (the daemon a real process with CURVE, on the real clock) data
+arrives with its desired angles, the plots move, and each sample's latency is measured.
 
 Latency, on one machine's clocks: the page notes `Date.now()` (the wall clock, ms) at the
 end of the frame that drew each sample. Publication to screen: against the telemetry's `ts`,
@@ -24,10 +24,10 @@ import numpy as np
 import pytest
 
 from tests.daemon_proc import KeySet, connection_args, g2p_argv, running_daemon
+from tests.feedback_option import RATE_HZ, feedback_option, open_loop
 from tests.view_browser import browser_page, missing, url_line
 
 FIXTURE = Path(__file__).parent / "fixtures" / "sessions-v1" / "treadmill"
-RATE_HZ = 78.0
 RUN_S = 4.0
 
 pytestmark = pytest.mark.skipif(missing() is not None, reason=str(missing()))
@@ -76,8 +76,6 @@ def test_a_recorded_session_opens_and_scrubs(view_of_fixture: str) -> None:
 @pytest.mark.slow
 def test_a_live_run_arrives_and_moves_the_plots(tmp_path: Path, keys: KeySet) -> None:
     n = int(RUN_S * RATE_HZ)
-    t = np.arange(n) / RATE_HZ
-    activations = 0.45 + 0.3 * np.stack([np.sin(2 * np.pi * t + p) for p in (0, 2, 4)], 1)
     with running_daemon(tmp_path, keys, rig="sim", clock="real") as daemon, \
             subprocess.Popen(g2p_argv("view", *connection_args(daemon)), stdout=subprocess.PIPE,
                              text=True) as view, browser_page() as page:
@@ -87,7 +85,8 @@ def test_a_live_run_arrives_and_moves_the_plots(tmp_path: Path, keys: KeySet) ->
                                    ".startsWith('live')")
             time.sleep(1.0)  # the view's subscription reaches the daemon's PUB socket
             client = daemon.client()
-            client.request("start_run", {"run_id": "view-live", "activations": activations})
+            client.request("start_run", {"run_id": "view-live", "activations": open_loop(n),
+                                         "options": {"feedback": feedback_option(n)}})
             page.wait_for_function("window.g2pView.stats.drawn > 10", timeout=10_000)
             before = canvas(page, "angles")
             time.sleep(1.0)
@@ -104,6 +103,7 @@ def test_a_live_run_arrives_and_moves_the_plots(tmp_path: Path, keys: KeySet) ->
     assert page.errors == []
     published = len(range(0, n, 4)) + 1  # every 4th tick, then the final message
     assert stats["received"] >= 0.9 * published
+    assert stats["desired"] == stats["drawn"]  # a feedback run: each sample's desired angles
     latency = np.asarray(stats["latencies_ms"])
     drawn_at = np.asarray(stats["drawn_at_ms"])
     wall_minus_monotonic_s = time.time() - time.monotonic()

@@ -47,6 +47,11 @@ def serve(port: int, client: RigClient, root: Path | None) -> ViewServer:
     """The view of `client`'s daemon's telemetry (its endpoint from hello: the one request
     the view makes) and of the session at `root`, serving in its own threads."""
     server = ViewServer(port, None, root)  # the port first: in use, nothing else starts
-    server.feed = TelemetryFeed(client.hello()["telemetry_endpoint"], client.keys)
+    try:
+        endpoint = client.hello()["telemetry_endpoint"]
+    except BaseException:
+        server.server_close()
+        raise
+    server.feed = TelemetryFeed(endpoint, client.keys)
     server.start()
     return server

@@ -19,6 +19,7 @@ import errno
 import json
 import queue
 import threading
+from collections.abc import Callable
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
@@ -105,7 +106,7 @@ class ViewHandler(BaseHTTPRequestHandler):
         else:
             self._send(HTTPStatus.NOT_FOUND, "text/plain; charset=utf-8", b"not found\n")
 
-    def _session(self, read: Any) -> None:
+    def _session(self, read: Callable[[Path], Any]) -> None:
         root = self.server.session
         if root is None:
             self._json({"error": "no session"}, HTTPStatus.NOT_FOUND)

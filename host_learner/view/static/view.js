@@ -12,11 +12,11 @@ const COLOURS = { hip: "#1f4e79", knee: "#2e8b57", act: ["#c0392b", "#8e44ad", "
                   belt: "#34495e", power: "#7f8c8d", desired: "#aaaaaa" };
 
 // What a test (or a curious person, in the console) can read: the messages received, the
-// samples drawn, and for each drawn sample its run's time `t_s` (s), the time from its
+// samples drawn, how many of them carried desired angles, and for each drawn sample its run's time `t_s` (s), the time from its
 // publication (the telemetry's `ts`, the daemon's wall clock) to the end of the frame that
 // drew it, ms, and that end (this page's Date.now(), the same machine's wall clock), ms.
-const stats = { received: 0, drawn: 0, frames: 0, missed: 0, t_s: [], latencies_ms: [],
-                drawn_at_ms: [] };
+const stats = { received: 0, drawn: 0, frames: 0, missed: 0, desired: 0, t_s: [],
+                latencies_ms: [], drawn_at_ms: [] };
 window.g2pView = { stats };
 
 let config = null;
@@ -46,6 +46,7 @@ function onSample(m) {
     live.tick.push(m.tick); live.t.push(m.t_s);
     live.hip.push(m.hip_deg); live.knee.push(m.knee_deg);
     live.desHip.push(numberOrNaN(m.des_hip_deg)); live.desKnee.push(numberOrNaN(m.des_knee_deg));
+    if (m.des_hip_deg !== undefined) stats.desired += 1;
     live.belt.push(m.treadmill_mm);
     for (let i = 0; i < 3; i++) live.act[i].push(m.activations[i]);
     live.power.push(m.power_w[0] + m.power_w[1] + m.power_w[2]);
@@ -213,8 +214,10 @@ function plot(id, t, span, cursor, title, series, fixed) {
     keyX += g.measureText(s.name).width + 10;
   }
   g.fillStyle = "#444";
-  g.fillText(hi.toFixed(hi - lo < 10 ? 2 : 0), 2, top + 8);
-  g.fillText(lo.toFixed(hi - lo < 10 ? 2 : 0), 2, h - bottom);
+  const digits = hi - lo < 10 ? 2 : 0;
+  const label = (v) => (Number(v.toFixed(digits)) === 0 ? 0 : v).toFixed(digits);  // no "-0"
+  g.fillText(label(hi), 2, top + 8);
+  g.fillText(label(lo), 2, h - bottom);
   g.fillText(`${span[0].toFixed(1)} s`, left, h - 2);
   g.fillText(`${span[1].toFixed(1)} s`, w - right - 36, h - 2);
   g.strokeStyle = "#ddd";
@@ -367,7 +370,7 @@ async function start() {
       await choose(firstAttempt.run_id);
     }
   } else {
-    fillPicker([]);
+    document.querySelector("aside").hidden = true;  // telemetry only: no session to show
   }
   requestAnimationFrame(frame);
 }
