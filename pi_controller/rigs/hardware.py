@@ -56,7 +56,8 @@ def default_pin_factory() -> Any:
             Device.ensure_pin_factory()
     except BadPinFactory as exc:
         raise DeviceError("no GPIO pin factory here: this is not a Raspberry Pi with lgpio "
-                          f"({exc}); run it on the rig's Pi, or use --rig sim") from exc
+                          f"({exc}): run it on the rig's Pi (off a Pi, `g2p-pi serve --rig sim` serves "
+                          "a simulated rig; selftest has nothing to read)") from exc
     return Device.pin_factory
 
 
