@@ -16,7 +16,7 @@ TEST_WORKERS ?= 2
 PYTEST := $(BIN)/python -m pytest -n $(TEST_WORKERS)
 
 .DEFAULT_GOAL := help
-.PHONY: help setup setup-demo system-packages test test-fast demo bench lint deploy deploy-keys undeploy wheelhouse clean
+.PHONY: help setup setup-demo system-packages test test-fast demo bench lint deploy deploy-keys restart undeploy wheelhouse clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-15s %s\n", $$1, $$2}'
@@ -61,6 +61,9 @@ deploy: setup ## install or update the daemon on a Pi: PI=user@host (docs/deploy
 
 deploy-keys: setup ## authorise this laptop on a deployed Pi: PI=user@host
 	@$(BIN)/python deploy/deploy.py keys $(DEPLOY_ARGS)
+
+restart: setup ## restart the daemon on PI=user@host, so it loads a config calibrate/bringup wrote
+	@$(BIN)/python deploy/deploy.py restart $(DEPLOY_ARGS)
 
 undeploy: setup ## stop and remove the service on PI=user@host (PURGE=1: journal, keys, config too)
 	@$(BIN)/python deploy/deploy.py remove $(DEPLOY_ARGS) $(if $(filter 1,$(PURGE)),--purge)

@@ -327,6 +327,19 @@ def cmd_keys(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_restart(args: argparse.Namespace) -> int:
+    """Restart the service, so that it loads the config `g2p calibrate` or `g2p bringup`
+    wrote; the script reports the unit's last journal lines if it does not come back."""
+    target = parse_target(args.pi, args.port)
+    check_login(target)
+    with tempfile.TemporaryDirectory(prefix="g2p-deploy-") as tmp:
+        stage(Path(tmp), None, None, None)
+        upload(target, Path(tmp))
+    steps, _ = run_pi(target, "restart", {"PREFIX": args.prefix})
+    report(args, {"pi": target.login, "steps": steps}, steps)
+    return 0
+
+
 def cmd_remove(args: argparse.Namespace) -> int:
     target = parse_target(args.pi, args.port)
     check_login(target)
@@ -406,6 +419,9 @@ def build_parser() -> argparse.ArgumentParser:
     keys = sub.add_parser("keys", help="authorise this laptop on a deployed Pi")
     common(keys)
     keys.set_defaults(func=cmd_keys)
+    restart = sub.add_parser("restart", help="restart the service (it loads its config at start)")
+    common(restart)
+    restart.set_defaults(func=cmd_restart)
     remove = sub.add_parser("remove", help="stop and remove the service")
     common(remove)
     remove.add_argument("--purge", action="store_true", help="also remove journal, keys and config")

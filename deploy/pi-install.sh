@@ -6,6 +6,8 @@
 # ACTION install   check the Pi, install the venv, config, unit and keys; restart if anything
 #                  changed; print the daemon's public key between ---daemon.key--- markers
 # ACTION keys      allow the staged host.key, restart if it was new, print the daemon's key
+# ACTION restart   restart the service (it reads its config only at start: after
+#                  g2p calibrate or g2p bringup wrote it)
 # ACTION remove    stop and remove the service and the venvs (PURGE=1: the journal, keys
 #                  and config too)
 #
@@ -211,6 +213,11 @@ case $ACTION in
         ensure_keys
         [ "$RESTART" = 1 ] && $SYSTEMCTL restart "$UNIT" && echo "changed: service $UNIT restarted"
         print_daemon_key
+        ;;
+    restart)
+        [ -f "$UNIT_DIR/$UNIT" ] || fail "the daemon is not installed on this Pi: run make deploy first"
+        RESTART=1
+        restart_if_needed
         ;;
     remove)
         if [ -f "$UNIT_DIR/$UNIT" ]; then

@@ -43,6 +43,8 @@ from host_learner.operator import Operator
 from host_learner.progress import Reporter
 from protocol.cli_args import positive_float, positive_int, seed_int
 
+#: How a lab restarts its daemon (docs/deploy.md).
+RESTART_HOW = "from the checkout: make restart PI=user@host; on the Pi: sudo systemctl restart g2p-pi"
 STEPS = ("devices", "calibrate", "restart", "babble", "probes", "lag", "directions", "write")
 MAX_LAG_TICKS = 5  #: the largest lag the scan tries, ticks (g2p lag-scan's default)
 
@@ -99,12 +101,11 @@ def wait_for_restart(args: argparse.Namespace, written: dict[str, list[float]]) 
     """Ask for the daemon's restart, then poll until a daemon answers whose hello carries
     the range just written (its new config); the hello reply."""
     if args.yes:
-        print("restart the daemon now so that it loads the calibration (on the Pi: sudo "
-              f"systemctl restart g2p-pi); waiting up to {args.restart_timeout_s:g} s",
-              file=sys.stderr, flush=True)
+        print(f"restart the daemon now so that it loads the calibration ({RESTART_HOW}); waiting "
+              f"up to {args.restart_timeout_s:g} s", file=sys.stderr, flush=True)
     else:
-        input("Restart the daemon so that it loads the calibration (on the Pi: sudo systemctl "
-              "restart g2p-pi), then press Enter… ")
+        input(f"Restart the daemon so that it loads the calibration ({RESTART_HOW}), then press "
+              "Enter… ")
     deadline = time.monotonic() + args.restart_timeout_s
     while True:
         try:
