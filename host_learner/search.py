@@ -27,7 +27,8 @@ from host_learner.settings import SettingError, check, read, setting
 class SearchConfig:
     """Numbers of the search, defaults from the paper."""
 
-    threshold_mm: float = setting(64.0, "reward that ends exploration, mm", flag="--threshold")
+    threshold_mm: float = setting(64.0, "reward that ends exploration, mm", flag="--threshold-mm",
+                                  alias="--threshold")
     low: float = setting(0.1, "feature lower bound (treadmill task)", low=0.0, high=1.0,
                          low_open=True)
     high: float = setting(1.0, "feature upper bound", low=0.0, high=1.0, low_open=True)

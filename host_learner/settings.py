@@ -51,6 +51,7 @@ class Rule:
     low_open: bool = False  #: low itself is not allowed
     choices: tuple[str, ...] | None = None
     flag: str | None = None  #: the option's name (default: --field-name)
+    alias: str | None = None  #: an older name of the option, still accepted (not shown)
     metavar: str | tuple[str, ...] | None = None
 
     def bounds(self) -> str:
@@ -213,6 +214,9 @@ def add_options(parser: argparse.ArgumentParser | Any, cls: type, names: Iterabl
         if length:
             kwargs["nargs"] = length if length > 0 else "+"
         parser.add_argument(flag_of(cls, name), **kwargs)
+        alias = rule_of(cls, name).alias
+        if alias is not None:  # the same option under its older name, not in --help
+            parser.add_argument(alias, **{**kwargs, "help": argparse.SUPPRESS})
 
 
 def from_args(base: T, args: argparse.Namespace, names: Iterable[str], **fixed: Any) -> T:

@@ -260,6 +260,27 @@ def test_help_lists_the_commands_under_their_groups() -> None:
         assert args.func.__module__ == f"host_learner.commands.{words[-1]}"
 
 
+@pytest.mark.parametrize("words,old,new,dest", [
+    (["treadmill"], "--threshold", "--threshold-mm", "threshold_mm"),
+    (["air", "perturb"], "--impulse", "--impulse-ns", "impulse_ns"),
+    (["air", "perturb"], "--strike-window", "--strike-window-ticks", "strike_window_ticks"),
+])
+def test_an_option_s_older_name_still_parses_and_is_not_listed(words: list[str], old: str, new: str,
+                                                               dest: str) -> None:
+    """Units went into option names (`--threshold` → `--threshold-mm`); the old spelling
+    gives the same value and is left out of --help."""
+    from host_learner.cli import build_parser
+
+    parser = build_parser(words[0])
+    given = {vars(parser.parse_args([*words, flag, "3"]))[dest] for flag in (old, new)}
+    assert given == {3} or given == {3.0}
+    sub = parser._subparsers._group_actions[0].choices[words[0]]  # type: ignore[union-attr]
+    if len(words) > 1:
+        sub = next(a for a in sub._actions if isinstance(a, argparse._SubParsersAction)).choices[words[1]]
+    shown = sub.format_help()
+    assert new in shown and f"{old} " not in shown and f"{old}," not in shown
+
+
 def test_the_command_table_is_what_the_modules_register() -> None:
     """Each module adds exactly its COMMANDS entries, and a parser built for one command lists
     every command with the same help line as the full parser does."""

@@ -25,16 +25,20 @@ class StrikePlan:
     """
 
     impulse_ns: float = setting(0.05, "impulse of the strike, N·s", low=0.0, low_open=True,
-                                flag="--impulse", metavar="N_S")
+                                flag="--impulse-ns", alias="--impulse",
+                                metavar="N_S")
     direction_deg: float = setting(0.0, "mean direction of the strike, degrees (0 = backward along "
-                                        "the belt, 90 = up)", flag="--direction", metavar="DEG")
+                                        "the belt, 90 = up)", flag="--direction-deg",
+                                   alias="--direction", metavar="DEG")
     direction_spread_deg: float = setting(45.0, "each run's direction is uniform within ± this, "
                                                 "degrees", low=0.0, high=180.0,
-                                          flag="--direction-spread", metavar="DEG")
+                                          flag="--direction-spread-deg",
+                                          alias="--direction-spread", metavar="DEG")
     cycle: int = setting(10, "the strike lands at the end of the cycle before this one", low=2,
                          flag="--strike-cycle")
     window_ticks: int = setting(8, "the strike's tick is uniform over this many last ticks of "
-                                   "that cycle", low=1, flag="--strike-window", metavar="TICKS")
+                                   "that cycle", low=1, flag="--strike-window-ticks",
+                                   alias="--strike-window", metavar="TICKS")
 
     def __post_init__(self) -> None:
         check(self)

@@ -31,7 +31,8 @@ def register(subparsers: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("session", type=Path, help="a session with attempts (g2p treadmill)")
-    parser.add_argument("--max-lag", type=non_negative_int, default=5,
+    parser.add_argument("--max-lag-ticks", "--max-lag", dest="max_lag", type=non_negative_int,
+                        default=5,
                         help="largest lag tried, ticks (default %(default)s)")
     parser.add_argument("--seed", type=seed_int, default=0,
                         help="split and initial-weight seed (default %(default)s)")

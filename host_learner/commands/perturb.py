@@ -1,6 +1,6 @@
 """`g2p perturb`: robustness to a strike in the air (the paper's Supplementary Figs. 5–6).
 
-    g2p perturb --pi EP [--runs 50] [--impulse 0.05]
+    g2p perturb --pi EP [--runs 50] [--impulse-ns 0.05]
     g2p perturb analyse SESSION [--window FIRST LAST] [--tolerance-deg 1] [--json]
 
 Babbles, learns one Task A trajectory with 10 refinements, then runs it `--runs` times,

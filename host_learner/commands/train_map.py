@@ -69,13 +69,14 @@ def register(subparsers: Any) -> None:
         help="stop after this many epochs without a better validation MSE (default %(default)s)",
     )
     parser.add_argument(
-        "--rate",
+        "--rate-hz", "--rate", dest="rate",
         type=positive_float,
         metavar="HZ",
         help="resampling rate of a CSV log (default: from its median tick interval; the rig runs at 78 Hz)",
     )
     parser.add_argument(
-        "--lowpass", type=positive_float, metavar="HZ", help="zero-phase low-pass of a CSV log's angles"
+        "--lowpass-hz", "--lowpass", dest="lowpass", type=positive_float, metavar="HZ",
+        help="zero-phase low-pass of a CSV log's angles"
     )
     parser.add_argument(
         "--lag-ticks",
