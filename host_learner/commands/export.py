@@ -19,6 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from host_learner.commands.out_path import refuse_existing
 from host_learner.errors import DataError
 
 #: format → file suffix
@@ -113,8 +114,5 @@ def _free(path: Path, force: bool, source: Path) -> Path:
     given (a DataError naming it)."""
     if path.exists() and path.resolve() == source.resolve():
         raise DataError(f"--out: {path} is the file being exported; write elsewhere")
-    if path.is_dir():
-        raise DataError(f"--out: {path} is a folder; give the file to write")
-    if path.exists() and not force:
-        raise DataError(f"--out: {path} exists (give --force to replace it)")
+    refuse_existing(path, force)
     return path

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from host_learner.commands.out_path import refuse_existing
 from host_learner.commands.rig_args import add_rig_args, connect
 from host_learner.commands.treadmill import add_cycle_args
 from host_learner.cycle_shape import CYCLE_OPTIONS
@@ -32,6 +33,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--seed", type=seed_int, default=0,
                         help="seed of the random features (default %(default)s)")
     parser.add_argument("--out", type=Path, help="write the figures as JSON here")
+    parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     add_cycle_args(parser, inherit=True)
     parser.set_defaults(func=run)
 
@@ -41,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from host_learner.reward_survey import reward_survey
     from host_learner.treadmill_config import TreadmillConfig
 
+    refuse_existing(args.out, args.force)
     session = Session.open(args.session)
     shape = from_args(TreadmillConfig.from_dict(session.meta["config"]).cycle, args, CYCLE_OPTIONS)
     args.resume_command = ["g2p", *args.argv]  # the same command re-fetches the runs done

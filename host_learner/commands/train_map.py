@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from host_learner.commands.out_path import refuse_existing
 from host_learner.errors import DataError
 from host_learner.map_config import DEFAULT_LAG_TICKS, MapConfig
 
@@ -54,6 +55,7 @@ def register(subparsers: Any) -> None:
                         help="a CSV run log (ours or the original 8-column layout) or an .npz "
                              "(kinematics, activations)")
     parser.add_argument("--out", type=Path, help="save the trained map to this file")
+    parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     parser.add_argument(
         "--seed", type=seed_int, default=0, help="seed of the split and initial weights (default %(default)s)"
     )
@@ -98,6 +100,7 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Train, optionally save, print the report; returns the exit status."""
+    refuse_existing(args.out, args.force)
     lag = _lag_ticks(args)
     data = load_training_data(args.input, rate_hz=args.rate, lowpass_hz=args.lowpass,
                               lag_ticks=DEFAULT_LAG_TICKS if lag is None else lag)
