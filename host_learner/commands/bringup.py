@@ -35,7 +35,7 @@ from typing import Any
 
 from host_learner.bringup import check_devices
 from host_learner.client import RigUnavailable
-from host_learner.commands.calibrate import BABBLE_MAX, Runner
+from host_learner.commands.calibrate import BABBLE_MAX, MARGIN_DEG, SWEEP_S, Runner
 from host_learner.commands.calibrate import measure as measure_calibration
 from host_learner.commands.rig_args import add_rig_args, add_yes_arg, connect, connection_argv
 from host_learner.errors import LearnerError
@@ -147,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
                       "press Enter… ")
             runner = Runner(client, float(hello["rate_hz"]), float(hello["activation_min"]))
             cal = measure_calibration(runner, min(BABBLE_MAX, float(hello["activation_max"])),
-                                      3.0, 5.0)
+                                      SWEEP_S, MARGIN_DEG)
             client.request("write_calibration", {"zero_deg": cal.zero_deg, "flip": cal.flip,
                                                  "limits_deg": cal.limits_deg,
                                                  "range_deg": cal.range_deg})

@@ -47,6 +47,8 @@ MIN_MOVE_DEG = 2.0  #: a smaller change does not count as a motion when checking
 #: The babble's highest activation (host_learner/babble.py draws in [LOW, 1]): the default
 #: tension of the sweeps, capped by the daemon's clamp.
 BABBLE_MAX = 1.0
+SWEEP_S = 3.0  #: default duration of each sweep's ramp up (and down), s
+MARGIN_DEG = 5.0  #: default margin of the soft limits beyond the range reached, degrees
 #: An extreme counts as a stop when, over the last STALL_SHARE of its ramp, the joint moved
 #: less than STALL_SHARE × STALL_RATIO of the sweep's whole excursion (a joint pulled
 #: against a spring or gravity keeps moving in proportion, about STALL_SHARE of it) and
@@ -62,9 +64,9 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--tension", type=float,
                         help=f"activation reached by the checks and sweeps, [0, 1] (default: the "
                              f"babble's maximum, {BABBLE_MAX:g}, within the daemon's clamp)")
-    parser.add_argument("--sweep-s", type=float, default=3.0,
+    parser.add_argument("--sweep-s", type=float, default=SWEEP_S,
                         help="duration of each sweep's ramp up (and down), s (default %(default)s)")
-    parser.add_argument("--margin-deg", type=float, default=5.0,
+    parser.add_argument("--margin-deg", type=float, default=MARGIN_DEG,
                         help="soft limits = range reached ± this, degrees (default %(default)s)")
     parser.add_argument("--yes", action="store_true",
                         help="do not wait for Enter: the leg is already at its zero posture")
