@@ -20,7 +20,7 @@ from tests.test_treadmill_e2e import g2p, rig_args
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 
-BABBLE = ["--babble-s", "6", "--seed", "3", "--quiet"]
+BABBLE = ["--babble-s", "6", "--seed", "3", "--quiet", "--yes"]  # --yes: the fake rig has no scenes
 
 
 def wait_for_run(daemon: LocalDaemon, run_id: str, rows: int = 20, timeout_s: float = 60) -> None:
@@ -58,7 +58,7 @@ def test_an_interrupted_command_aborts_its_run_and_says_how_to_resume(
         resume = err.strip().splitlines()[-1]
         assert resume.startswith(f"g2p: stopped by {signal.Signals(sig).name}; continue with: g2p babble")
         command = shlex.split(resume.split("continue with: ", 1)[1])
-        assert command[-3:] == ["--session", str(session_dir), "--resume"]
+        assert command[-4:] == ["--session", str(session_dir), "--resume", "--yes"]
         client = daemon.client()
         run = client.request("status", {"run_id": "s1-babble"}).body
         assert run["state"] == "aborted" and run["rows"] < 6 * 78
@@ -91,7 +91,7 @@ def test_a_babble_lost_with_its_daemon_is_retried_on_resume(tmp_path: Path) -> N
         first.stop()
     with LocalDaemon.start(tmp_path / "d2", keys, rig="fake", clock="real", journal=journal) as second:
         resumed = subprocess.run(g2p("babble", *rig_args(second), "--session", str(session_dir),
-                                     "--resume"), capture_output=True, text=True, timeout=120)
+                                     "--resume", "--yes"), capture_output=True, text=True, timeout=120)
     assert resumed.returncode == 0, resumed.stderr
     assert ("babble: run s2-babble ended incomplete: daemon_crash: the daemon stopped during "
             "the run") in resumed.stderr

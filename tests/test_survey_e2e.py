@@ -37,7 +37,9 @@ def test_a_survey_reports_its_rewards_and_repeats_exactly(tmp_path: Path) -> Non
         assert json.loads((tmp_path / "survey.json").read_text()) == figures
         runs = [r["run_id"] for r in daemon.client().request("list_runs").body["runs"]]
         assert [r for r in runs if "survey" in r] == [f"surv-survey1-{i:04d}" for i in range(3)]
-        again = subprocess.run(survey, capture_output=True, text=True, timeout=120)
+        refused = subprocess.run(survey, capture_output=True, text=True, timeout=120)
+        assert refused.returncode == 1 and "survey.json exists (give --force" in refused.stderr
+        again = subprocess.run([*survey, "--force"], capture_output=True, text=True, timeout=120)
         assert json.loads(again.stdout) == figures  # the same runs, fetched again
     finally:
         daemon.stop()

@@ -116,7 +116,7 @@ def test_an_experiment_with_view_prints_the_page_and_serves_it(daemon: DaemonPro
                                                                tmp_path: Path) -> None:
     root = tmp_path / "babble-view"
     argv = g2p_argv("babble", *connection_args(daemon), "--session", str(root), "--babble-s", "8",
-                    "--seed", "3", "--quiet", "--view")
+                    "--seed", "3", "--quiet", "--view", "--yes")
     with subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
                           text=True) as proc:
         assert proc.stderr is not None

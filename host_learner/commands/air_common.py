@@ -174,7 +174,8 @@ def resume_command(args: argparse.Namespace, root: Path) -> list[str]:
     from host_learner.commands.rig_args import connection_argv
 
     words = ["g2p", args.command] + ([args.air_command] if getattr(args, "air_command", None) else [])
-    return [*words, *connection_argv(args), "--session", str(root), "--resume"]
+    yes = ["--yes"] if args.yes else []  # an unattended session resumes unattended
+    return [*words, *connection_argv(args), "--session", str(root), "--resume", *yes]
 
 
 def joint_limits_arg(parser: argparse.ArgumentParser) -> None:

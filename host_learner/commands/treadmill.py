@@ -162,7 +162,8 @@ def resume_command(args: argparse.Namespace, root: Path) -> list[str]:
     if args.command == "demo":
         rig = [] if args.rig == "sim" else ["--rig", args.rig]
         return ["g2p", "demo", *rig, "--session", str(root), "--resume"]
-    return ["g2p", args.command, *connection_argv(args), "--session", str(root), "--resume"]
+    yes = ["--yes"] if args.yes else []  # an unattended session resumes unattended
+    return ["g2p", args.command, *connection_argv(args), "--session", str(root), "--resume", *yes]
 
 
 def run_session(client: RigClient, args: argparse.Namespace, reporter: Reporter) -> Session:
