@@ -3,11 +3,13 @@ by a session's recorded run logs (`RecordedRuns`), or by the recording as far as
 and then the daemon (`ResumingRuns`, the resume of a session). On the host "rig" is only
 ever the daemon's plant; what answers a run here is its run source.
 
-The step asks one thing: run these activations under this run_id and give back the log.
-The live source retries a run that did not complete under `<run_id>-r1`, `-r2`, … with
-the same activations and logs each fault in the session; the recorded source answers with
-the run that completed in the recording, after checking that its requested activations
-are exactly the ones asked for.
+The step asks one thing: run these activations (or this feedback run) under this run_id
+and give back the log. The live source retries a run that did not complete under
+`<run_id>-r1`, `-r2`, … with the same activations and logs each fault in the session; the
+recorded source answers with the run that completed in the recording, after checking that
+its requested activations are exactly the ones asked for (a feedback run's are its
+controller's: there the logged desired angles must be the asked ones and the angles its
+controller used the logged ones, `delay_ticks` earlier).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import hashlib
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -26,6 +28,9 @@ from host_learner.progress import Reporter
 from host_learner.recording import Divergence, Recording, RecordingEnds, step_name
 from host_learner.session import Session
 from protocol.columns import REQUESTED
+
+if TYPE_CHECKING:
+    from host_learner.feedback import FeedbackRun
 
 
 @dataclass(frozen=True)
@@ -39,6 +44,8 @@ class RunRequest:
     retry: bool = True  #: retry a run that does not complete (replays of the best do not)
     options: Mapping[str, Any] | None = None  #: run options beyond the scene (a perturbation)
     name: str | None = None  #: how messages name the step (default: from `step`)
+    #: a feedback run: sent as the `feedback` option; `activations` are then its open-loop ones
+    feedback: FeedbackRun | None = None
 
     @property
     def label(self) -> str:
@@ -122,9 +129,10 @@ class LiveRuns:
         """One run of the request under `run_id` (re-sent, the daemon answers a run it has)."""
         noise = ({"noise_seed": noise_seed(self.session, request.run_id)}
                  if "noise_seed" in self.offered else {})
+        feedback = {} if request.feedback is None else {"feedback": request.feedback.option()}
         return self.client.run(run_id, request.activations,
                                options={**scene_option(self.offered, request.scene),
-                                        **(request.options or {}), **noise},
+                                        **(request.options or {}), **noise, **feedback},
                                rate_hz=self.rate_hz,
                                progress=lambda d, n: self.report.bar(request.label, d, n),
                                say=self.report.notice)
@@ -172,12 +180,15 @@ class RecordedRuns:
         if state != "complete":  # a replay of the best that did not complete
             return Answer(RunResult(run_id, state, {}, {}), 0, 0.0)
         columns, summary = self.recording.run_log(request.label, run_id)
-        requested = np.stack([columns[name] for name in REQUESTED], axis=1)
-        asked = np.asarray(request.activations, dtype=np.float64)
-        if requested.shape != asked.shape or not (
-                np.array_equal(requested, asked) if self.atol == 0
-                else np.allclose(requested, asked, rtol=0.0, atol=self.atol)):
-            raise Divergence(request.label, "activations", _digest(requested), _digest(asked))
+        if request.feedback is not None:
+            _check_feedback(request.label, columns, request.feedback)
+        else:
+            requested = np.stack([columns[name] for name in REQUESTED], axis=1)
+            asked = np.asarray(request.activations, dtype=np.float64)
+            if requested.shape != asked.shape or not (
+                    np.array_equal(requested, asked) if self.atol == 0
+                    else np.allclose(requested, asked, rtol=0.0, atol=self.atol)):
+                raise Divergence(request.label, "activations", _digest(requested), _digest(asked))
         faults = self.recording.faults(step) if step >= 0 else 0
         return Answer(RunResult(run_id, state, columns, summary), faults, 0.0)
 
@@ -193,6 +204,26 @@ class ResumingRuns:
         if request.run_id in self.recorded.runs:
             return self.recorded.run(request)
         return self.live.run(request)
+
+
+def _check_feedback(label: str, columns: dict[str, np.ndarray], feedback: FeedbackRun) -> None:
+    """A recorded feedback run answers the asked one: its logged desired angles
+    (`des_*_deg`) are the asked rows' angles exactly, and the angles its controller used
+    (`fb_*_deg`) the logged ones `delay_ticks` earlier (NaN before the first arrived). The
+    map and gains are checked by the step's record of the run (the option's sha256)."""
+    n, delay = len(feedback.desired), feedback.delay_ticks
+    for joint, column in (("hip", 0), ("knee", 3)):
+        logged = columns[f"des_{joint}_deg"]
+        asked = feedback.desired[:, column]
+        if logged.shape != asked.shape or not np.array_equal(logged, asked):
+            raise Divergence(label, f"desired {joint} angles", _digest(logged[:, None]),
+                             _digest(asked[:, None]))
+        used = columns[f"fb_{joint}_deg"]
+        expected = np.concatenate([np.full(min(delay, n), np.nan),
+                                   columns[f"{joint}_deg"][:max(n - delay, 0)]])
+        if not np.array_equal(used, expected, equal_nan=True):
+            raise Divergence(label, f"feedback {joint} angles (delay)", f"{delay} ticks",
+                             "other angles than the logged ones that many ticks earlier")
 
 
 def _digest(activations: np.ndarray) -> str:

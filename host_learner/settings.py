@@ -51,6 +51,9 @@ class Rule:
     low_open: bool = False  #: low itself is not allowed
     choices: tuple[str, ...] | None = None
     flag: str | None = None  #: the option's name (default: --field-name)
+    #: the option's argparse type, for a value the field's type and bounds cannot spell
+    #: (e.g. `pid:4,5,0.05`); it takes the whole word and raises ArgumentTypeError
+    parse: Callable[[str], Any] | None = None
     metavar: str | tuple[str, ...] | None = None
 
     def bounds(self) -> str:
@@ -203,7 +206,10 @@ def add_options(parser: argparse.ArgumentParser | Any, cls: type, names: Iterabl
         shown = default_note or _shown(getattr(defaults, name))
         kwargs: dict[str, Any] = {"dest": dest_of(cls, name), "default": None, "metavar": rule.metavar,
                                   "help": f"{rule.help} (default {shown})".replace("%", "%%")}
-        if kind is bool:  # --name / --no-name
+        if rule.parse is not None:
+            kwargs["type"] = rule.parse
+            length = 0  # one word, whatever the field holds
+        elif kind is bool:  # --name / --no-name
             kwargs["action"] = argparse.BooleanOptionalAction
             del kwargs["metavar"]
         elif kind in (int, float):

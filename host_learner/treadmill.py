@@ -3,7 +3,8 @@
     babble → map 0
     for k = 1, 2, … until the search has finished:
         decide   the search proposes features; their cycle, through the map, gives activations
-        run      the rig runs the activations; its log gives the reward
+        run      the rig runs the activations (with feedback on, a feedback run of the map on
+                 the cycle's kinematics); its log gives the reward
         record   the reward goes into the search, the log's pairs into the training data
         refine   the map is trained further on all data so far (map version k)
     replay the best features through the map that earned them, and through the last map
@@ -38,7 +39,7 @@ from host_learner.run_sources import RunRequest, RunSource
 from host_learner.search import Search, SearchState
 from host_learner.seeds import derived_seed, generator
 from host_learner.session import Session
-from host_learner.trajectory import JointRange, attempt_activations
+from host_learner.trajectory import JointRange, attempt_activations, attempt_kinematics
 from host_learner.treadmill_config import TreadmillConfig
 from host_learner.treadmill_session import babble_origin
 
@@ -164,16 +165,14 @@ class TreadmillExperiment:
         assert self.map is not None and self.joint_range is not None
         cfg = self.config
         t0 = time.monotonic()  # [time]
-        # decide: features from the search, activations from the map
+        # decide: features from the search (the run's activations come from the map)
         phase, sigma = self.search.state.phase, self.search.current_sigma()
         features = self.search.propose(attempt_rng(self.session.seed, k))
         controller = self.map_version
         self.log.decision(k, {"phase": phase, "sigma": sigma, "features": features,
                               "controller_map_version": controller})  # [log]
-        acts = attempt_activations(features, self.map, self.joint_range, cfg.rate_hz, cfg.cycles,
-                                   cfg.cycle)
         # run
-        answer = self.runs.run(RunRequest(k, f"{self.session.name}-a{k:03d}", acts, cfg.scene))
+        answer = self.runs.run(self._request(k, f"{self.session.name}-a{k:03d}", features, self.map))
         result = answer.result
         self.log.run(result)  # [log]
         # record
@@ -209,11 +208,26 @@ class TreadmillExperiment:
         for label, version in zip(REPLAYS, (st.best_map_version, self.map_version), strict=True):
             inverse_map = self.map if version == self.map_version else self.session.load_map(version)
             assert inverse_map is not None
-            acts = attempt_activations(np.asarray(st.best_features), inverse_map, self.joint_range,
-                                       self.config.rate_hz, self.config.cycles, self.config.cycle)
             run_id = f"{self.session.name}-replay-{label.replace('_', '-')}"
-            answer = self.runs.run(RunRequest(-1, run_id, acts, self.config.scene, retry=False))
+            answer = self.runs.run(self._request(-1, run_id, np.asarray(st.best_features),
+                                                 inverse_map, retry=False))
             self.log.replay(label, answer.result, map_version=version, state=st)  # [log]
+
+    def _request(self, step: int, run_id: str, features: np.ndarray, inverse_map: InverseMap,
+                 *, retry: bool = True) -> RunRequest:
+        """The run of `features`' cycle through `inverse_map`: its activations, and with the
+        config's feedback on, the feedback run of the map on the cycle's kinematics."""
+        cfg = self.config
+        assert self.joint_range is not None
+        acts = attempt_activations(features, inverse_map, self.joint_range, cfg.rate_hz, cfg.cycles,
+                                   cfg.cycle)
+        feedback = None
+        if cfg.feedback.pid is not None:
+            from host_learner.feedback import feedback_run
+
+            desired = attempt_kinematics(features, self.joint_range, cfg.rate_hz, cfg.cycles, cfg.cycle)
+            feedback = feedback_run(inverse_map, desired, cfg.feedback, cfg.rate_hz)
+        return RunRequest(step, run_id, acts, cfg.scene, retry=retry, feedback=feedback)
 
     def _pairs(self, columns: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """(kinematics, activations) training pairs of one run log, with the session's lag."""

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from host_learner.cycle_shape import CycleShape
+from host_learner.feedback_config import FeedbackSettings
 from host_learner.map_config import DEFAULT_LAG_TICKS, MapConfig
 from host_learner.profiles import PROFILE_NAMES
 from host_learner.search import SearchConfig
@@ -40,9 +41,12 @@ class TreadmillConfig:
     cycle: CycleShape = field(default_factory=CycleShape)
     search: SearchConfig = field(default_factory=SearchConfig)
     map: MapConfig = field(default_factory=MapConfig)
+    #: open loop (the default) or feedback runs for the attempts and the replays of the best
+    feedback: FeedbackSettings = field(default_factory=FeedbackSettings)
 
     def __post_init__(self) -> None:
         check(self)
+        self.feedback.check_rate(self.rate_hz)
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "cycle": self.cycle.to_dict()}

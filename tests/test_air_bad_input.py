@@ -88,3 +88,29 @@ def test_the_air_commands_import_neither_torch_nor_matplotlib_to_start() -> None
                          check=True)
     assert out.stdout.strip() == "[]"
 
+
+
+#: (arguments, status, what the one line says): --feedback and --delay-ms, refused by the
+#: option's type while parsing (2) or by the settings' rules (1).
+FEEDBACK_CASES = [
+    (["--feedback", "pi"], 2, "argument --feedback: 'pi': the controller must be pid"),
+    (["--feedback", "pid:4,5"], 2, "argument --feedback: 'pid:4,5': pid: takes three gains P,I,D, got 2"),
+    (["--feedback", "pid:4,5,0.05,1"], 2, "takes three gains P,I,D, got 4"),
+    (["--feedback", "pid:4,five,0.05"], 2, "'pid:4,five,0.05': the gains P,I,D must be numbers"),
+    (["--feedback", "pid:51,5,0.05"], 2, "'pid:51,5,0.05': P 51 is outside the protocol's 0..50"),
+    (["--feedback", "pid:4,-1,0.05"], 2, "I -1 is outside the protocol's 0..100"),
+    (["--feedback", "pid:4,5,nan"], 2, "D nan is outside the protocol's 0..5"),
+    (["--feedback", "pid", "--delay-ms", "-5"], 2, "argument --delay-ms: -5 is too small: must be ≥ 0"),
+    (["--feedback", "pid", "--delay-ms", "12830"], 1,
+     "--delay-ms 12830: is 1001 ticks at 78 Hz, over the protocol's 1000 (at most 12827 ms)"),
+    (["--delay-ms", "50"], 1, "--delay-ms 50: delays the feedback: give --feedback too"),
+]
+
+
+@pytest.mark.parametrize(("args", "status", "words"), FEEDBACK_CASES)
+@pytest.mark.parametrize("command", [["air", "single"], ["air", "generalize"], ["air", "perturb"],
+                                     ["air", "track"], ["track"], ["perturb"]])
+def test_feedback_options(tmp_path: Path, command: list[str], args: list[str], status: int,
+                          words: str) -> None:
+    message = refused(tmp_path, *command, *args, status=status)
+    assert words in message

@@ -8,6 +8,7 @@ from typing import Any
 
 from host_learner.air.perturb_config import PerturbSettings
 from host_learner.cycle_shape import CycleShape
+from host_learner.feedback_config import FeedbackSettings
 from host_learner.map_config import DEFAULT_LAG_TICKS, MapConfig
 from host_learner.profiles import PROFILE_NAMES
 from host_learner.settings import SettingError, check, read, setting
@@ -47,9 +48,12 @@ class AirConfig:
     has since moved to 4 (docs/learner.md), and the air experiments keep 8 until they are
     measured again at 4."""
     map: MapConfig = field(default_factory=MapConfig)
+    #: open loop (the default) or a feedback run for every movement on desired kinematics
+    feedback: FeedbackSettings = field(default_factory=FeedbackSettings)
 
     def __post_init__(self) -> None:
         check(self)
+        self.feedback.check_rate(self.rate_hz)
         if self.feature_low >= self.feature_high:
             raise SettingError("feature_low", self.feature_low,
                                f"inverted or empty: must lie below feature_high "

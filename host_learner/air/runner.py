@@ -41,6 +41,7 @@ from host_learner.session import Session, SessionError
 from host_learner.trajectory import JointRange
 
 if TYPE_CHECKING:
+    from host_learner.feedback import FeedbackRun
     from host_learner.inverse_map import InverseMap, TrainingRecord
 
 BABBLE_KEY = 0  #: spawn key of the babbling activations
@@ -206,14 +207,24 @@ class AirRunner:
     def execute(self, run_id: str, desired_kin: np.ndarray, inverse_map: InverseMap,
                 options: dict[str, Any] | None = None) -> Executed:
         """Map planned kinematics (N×6) to activations (clipped to [0, 1]) and run them
-        (`options`: run options beyond the scene, e.g. a perturbation).
+        (`options`: run options beyond the scene, e.g. a perturbation); with the config's
+        feedback on, as a feedback run of the map on those kinematics (those activations
+        its open-loop ones, docs/protocol.md §8.1).
 
         The achieved angles are read lag_ticks after each planned sample, the pairing the
-        map is trained on, so desired and actual have N − lag_ticks rows.
+        map is trained on, so desired and actual have N − lag_ticks rows. The training
+        pairs are the log's: the achieved kinematics with the activations applied, which in
+        a feedback run are its controller's.
         """
         activations = np.clip(inverse_map.predict(desired_kin), 0.0, 1.0)
+        feedback = None
+        if self.config.feedback.pid is not None:
+            from host_learner.feedback import feedback_run
+
+            feedback = feedback_run(inverse_map, desired_kin, self.config.feedback,
+                                    self.config.rate_hz)
         t0 = time.monotonic()
-        columns = self.run(run_id, activations, options)
+        columns = self.run(run_id, activations, options, feedback)
         run_s = time.monotonic() - t0
         lag = self.config.lag_ticks
         angles = self.angles(columns)
@@ -221,16 +232,18 @@ class AirRunner:
         desired = desired_kin[:n][:, [0, 3]]
         return Executed(desired, angles[lag:lag + n], self.pairs(columns), run_s)
 
-    def run(self, run_id: str, activations: np.ndarray,
-            options: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
-        """Run activations (N×3) with the scene and any further `options` through the run
-        source (retrying a fault as the treadmill does), store the log and its `air_run`
-        event once, and return the log."""
+    def run(self, run_id: str, activations: np.ndarray, options: dict[str, Any] | None = None,
+            feedback: FeedbackRun | None = None) -> dict[str, np.ndarray]:
+        """Run activations (N×3) with the scene and any further `options`, or `feedback`'s
+        feedback run, through the run source (retrying a fault as the treadmill does),
+        store the log and its `air_run` event once (a feedback run's options recorded as
+        the daemon journals them, with the option's sha256), and return the log."""
         self._runs += 1
         request = RunRequest(self._runs, run_id, activations, self.config.scene, options=options,
-                             name=f"run {run_id}", retry=True)
+                             name=f"run {run_id}", retry=True, feedback=feedback)
         result = self.runs.run(request).result
-        self.log.run(self._runs, result, options or {})
+        recorded = {**(options or {}), **({} if feedback is None else {"feedback": feedback.record()})}
+        self.log.run(self._runs, result, recorded)
         return result.columns
 
     def record(self, step: str, **numbers: Any) -> None:

@@ -21,6 +21,7 @@ from host_learner.air.config import (
 )
 from host_learner.client import RigClient
 from host_learner.errors import ConfigError, LearnerError
+from host_learner.feedback_config import add_feedback_args, feedback_from_args
 from host_learner.profiles import apply_profile, options_under
 from host_learner.session import Session, SessionError
 from host_learner.settings import SettingError, add_options, dest_of
@@ -38,7 +39,7 @@ def add_air_args(parser: argparse.ArgumentParser, *, features: bool = True,
                  base: AirConfig | None = None) -> None:
     """--session, --resume, --allow-changed, --babble-session, --seed, the shared settings
     (AirConfig's `AIR_OPTIONS`; with `features` also the cycles and --feature-bounds) on
-    top of `base` (default AirConfig()), --json and --quiet."""
+    top of `base` (default AirConfig()), --feedback and --delay-ms, --json and --quiet."""
     base = base or AirConfig()
     parser.set_defaults(air_base=base)
     parser.add_argument("--session", type=Path,
@@ -61,6 +62,7 @@ def add_air_args(parser: argparse.ArgumentParser, *, features: bool = True,
         parser.add_argument("--feature-bounds", type=FEATURE_BOUND, nargs=2, metavar=("LOW", "HIGH"),
                             help="bounds of the random features, each in (0, 1] (default "
                                  f"{base.feature_low:g} {base.feature_high:g}, the paper's)")
+    add_feedback_args(parser)
     parser.add_argument("--json", action="store_true",
                         help="print the summary as one JSON object (progress stays on stderr)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
@@ -77,6 +79,7 @@ def air_config(args: argparse.Namespace) -> AirConfig:
     profile = args.profile or "default"
     base = apply_profile(profile, replace(args.air_base, profile=profile))
     config = options_under(profile, base, args, names)
+    config = replace(config, feedback=feedback_from_args(args, config.rate_hz))
     if getattr(args, "feature_bounds", None) is not None:
         low, high = args.feature_bounds
         try:

@@ -19,6 +19,7 @@ from host_learner.client import RigClient
 from host_learner.commands.rig_args import add_rig_args, connect, connection_argv
 from host_learner.cycle_shape import CYCLE_OPTIONS, CycleShape
 from host_learner.errors import ConfigError
+from host_learner.feedback_config import add_feedback_args, feedback_from_args
 from host_learner.map_config import DEFAULT_LAG_TICKS
 from host_learner.profiles import apply_profile, options_under
 from host_learner.progress import Reporter
@@ -69,6 +70,7 @@ def add_search_args(parser: argparse.ArgumentParser, *, search: bool = True) -> 
     if search:
         add_options(parser, SearchConfig, SEARCH_OPTIONS)
         add_cycle_args(parser)
+        add_feedback_args(parser)
     parser.add_argument("--curvature-samples", type=non_negative_int, metavar="N",
                         help="training samples each Levenberg–Marquardt epoch builds JᵀJ from; "
                              f"0: all of them, exact LM (default {_default_curvature_samples()})")
@@ -95,10 +97,11 @@ def config_from_args(args: argparse.Namespace) -> TreadmillConfig:
     (a ConfigError names a bad option, or one that contradicts the profile)."""
     profile = args.profile or "default"
     base = apply_profile(profile, TreadmillConfig(profile=profile))
-    search, cycle = base.search, base.cycle
-    if hasattr(args, "max_explore"):  # `g2p babble` has no search or cycle options
+    search, cycle, feedback = base.search, base.cycle, base.feedback
+    if hasattr(args, "max_explore"):  # `g2p babble` has no search, cycle or feedback options
         search = options_under(profile, search, args, SEARCH_OPTIONS)
         cycle = options_under(profile, cycle, args, CYCLE_OPTIONS)
+        feedback = feedback_from_args(args, base.rate_hz)
     curvature = base.map.curvature_samples
     if args.curvature_samples is not None:
         curvature = args.curvature_samples or None  # 0: all of them
@@ -106,7 +109,7 @@ def config_from_args(args: argparse.Namespace) -> TreadmillConfig:
             raise ConfigError(f"--curvature-samples {args.curvature_samples} contradicts --profile "
                               f"{profile}, which trains with every sample (0)")
     names = ("babble_s", "lag_ticks") + (("refine",) if hasattr(args, "refine") else ())
-    return options_under(profile, base, args, names, cycle=cycle, search=search,
+    return options_under(profile, base, args, names, cycle=cycle, search=search, feedback=feedback,
                          map=replace(base.map, curvature_samples=curvature))
 
 
