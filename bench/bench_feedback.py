@@ -8,11 +8,18 @@ the fake rig.
   loop_tick_fake_feedback     the same run as a feedback run
   controller_cost_in_loop     the difference of the two medians: the controller's cost in
                               the loop; floor ≤ 0.2 ms
+  fake_78hz_60s_loaded_feedback   bench_loop's loaded case with its run a feedback run: the
+                              daemon on the real clock (fake rig, CURVE), 60 s at 78 Hz of
+                              a feedback run (the map below, delay 3) while three clients
+                              fetch, subscribe to telemetry and poll status; then 30 s of
+                              the same feedback run without load. Floor: bench_loop's,
+                              lateness p99 ≤ 0.5 ms and ≤ 1.5× the no-load p99
 
-Each loop row is the per-tick wall time of one run of N_TICKS ticks (the run's wall time /
-N_TICKS), REPEATS runs; `controller_tick_h15` times batches of N_TICKS calls. Medians are
-reported. The loaded-loop bench (bench_loop) is unchanged by this: an open-loop run's
-tick does no more than before but pack four NaN columns.
+Each virtual-clock loop row is the per-tick wall time of one run of N_TICKS ticks (the
+run's wall time / N_TICKS), REPEATS runs; `controller_tick_h15` times batches of N_TICKS
+calls. Medians are reported. The loaded row's median/min/max are of its tick periods,
+as bench_loop's rows (G2P_BENCH_LOOP_S shortens it likewise); an open-loop run's tick
+does no more than before feedback runs but pack four NaN columns.
 
 Run directly (`python -m bench.bench_feedback`) or through `python -m bench`.
 """
@@ -20,8 +27,10 @@ Run directly (`python -m bench.bench_feedback`) or through `python -m bench`.
 from __future__ import annotations
 
 import queue
+import tempfile
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -83,6 +92,37 @@ def _controller_tick_s() -> float:
     return (time.perf_counter() - started) / N_TICKS
 
 
+def _loaded_loop_row() -> dict[str, Any]:
+    """bench_loop's loaded 78 Hz case, its run a feedback run, with a no-load feedback run
+    of half its length to compare with."""
+    from bench import bench_loop as loop
+    from host_learner.client import RigClient
+    from host_learner.local_daemon import KeySet, LocalDaemon
+
+    with tempfile.TemporaryDirectory(prefix="bench-feedback-") as name:
+        tmp = Path(name)
+        config = tmp / "fake.toml"
+        config.write_text(loop.FAKE_CONFIG)
+        keys = KeySet.create(tmp / "keys")
+        with LocalDaemon.start(tmp / "daemon", keys, rig="fake", clock="real", config=config) as daemon, \
+                RigClient(daemon.endpoint, keys.client_keys(), timeout_s=30.0) as client:
+            loop.store(client, loop.STORED_ROWS, loop.STORED_RATE_HZ)
+            loaded = loop.measure(daemon, client, "feedback-loaded", loop.RATE_HZ, loop.MAIN_S,
+                                  loaded=True, feedback=_option)
+            quiet = loop.measure(daemon, client, "feedback-no-load", loop.RATE_HZ, loop.MAIN_S / 2,
+                                 loaded=False, feedback=_option)
+    ratio = loaded.p99_ms / quiet.p99_ms if quiet.p99_ms > 0 else float("inf")
+    floor_met = loaded.p99_ms <= loop.P99_FLOOR_MS and ratio <= loop.RATIO_FLOOR
+    return row(BENCH, f"fake_78hz_{loop.MAIN_S:g}s_loaded_feedback", loaded.periods_s,
+               **loaded.extras(), no_load_lateness_p99_ms=quiet.p99_ms,
+               no_load_overruns=quiet.timing["overruns"], p99_over_no_load=round(ratio, 3),
+               floor_met=floor_met,
+               floor=f"a 78 Hz feedback run for {loop.MAIN_S:g} s under bench_loop's load: "
+                     f"lateness p99 ≤ {loop.P99_FLOOR_MS:g} ms and ≤ {loop.RATIO_FLOOR:g}× the "
+                     f"no-load feedback run's p99 (p99 {loaded.p99_ms:.4f} ms, no load "
+                     f"{quiet.p99_ms:.4f} ms, {ratio:.2f}×)")
+
+
 def run() -> list[dict[str, Any]]:
     tick = [_controller_tick_s() for _ in range(REPEATS)]
     open_loop, closed = [], []
@@ -96,6 +136,7 @@ def run() -> list[dict[str, Any]]:
         row(BENCH, "loop_tick_fake_open_loop", open_loop),
         row(BENCH, "loop_tick_fake_feedback", closed),
         row(BENCH, "controller_cost_in_loop", [cost], floor_s=FLOOR_S, ok=cost <= FLOOR_S),
+        _loaded_loop_row(),
     ]
 
 

@@ -45,6 +45,7 @@ from __future__ import annotations
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -172,10 +173,13 @@ def run_id_t0(daemon: LocalDaemon, run_id: str) -> int:
 
 
 def measure(daemon: LocalDaemon, client: RigClient, run_id: str, rate_hz: float,
-            duration_s: float, loaded: bool) -> Measured:
+            duration_s: float, loaded: bool,
+            feedback: Callable[[int], dict[str, Any]] | None = None) -> Measured:
     """Run `duration_s` of idle-tension activations at `rate_hz` with the stall probe
-    beside it, and with `loaded` the three load clients of the module docstring."""
+    beside it, and with `loaded` the three load clients of the module docstring; with
+    `feedback` (the `feedback` option of a run of N ticks), as a feedback run."""
     ticks = round(duration_s * rate_hz)
+    options = None if feedback is None else {"feedback": feedback(ticks)}
     beside = Beside()
     beside.start(probe_main)
     if loaded:
@@ -184,7 +188,7 @@ def measure(daemon: LocalDaemon, client: RigClient, run_id: str, rate_hz: float,
     try:
         time.sleep(2.0)  # the processes beside it are up (spawn imports) before the run
         start = time.perf_counter()
-        client.start_run(run_id, np.full((ticks, 3), IDLE_TENSION), rate_hz=rate_hz)
+        client.start_run(run_id, np.full((ticks, 3), IDLE_TENSION), options, rate_hz=rate_hz)
         client.wait(run_id, timeout_s=duration_s * 3 + 30)
         wall = time.perf_counter() - start
     finally:

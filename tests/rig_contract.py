@@ -13,10 +13,12 @@ import numpy as np
 import pytest
 
 from pi_controller.config import RunLimits
+from pi_controller.feedback import Controller, with_feedback
 from pi_controller.rig import Rig, RigCapabilities, Sample
 from pi_controller.run_plan import RunPlan, plan_run
 from pi_controller.safety import SafetyLimits
 from protocol.errors import ErrorCode, ProtocolError
+from tests.feedback_option import desired_rows, feedback_option, open_loop
 
 RATE_HZ = 78.0
 
@@ -35,6 +37,17 @@ def plan_on(rig: Rig, rate_hz: float = RATE_HZ, options: dict | None = None) -> 
     body = {"run_id": "contract-plan", "activations": babble(5), "rate_hz": rate_hz,
             "options": options or {}}
     return plan_run(body, WIDE_LIMITS, rig.capabilities(), SafetyLimits())
+
+
+#: The contract's feedback run: its length and injected delay, ticks.
+FEEDBACK_TICKS, FEEDBACK_DELAY = 60, 2
+
+
+def feedback_run_body() -> dict:
+    """The start_run body of the contract's feedback run (tests/feedback_option.py's map and
+    ellipse); a replay rig's recording holds it under the run_id `feedback`."""
+    return {"run_id": "feedback", "activations": open_loop(FEEDBACK_TICKS), "rate_hz": RATE_HZ,
+            "options": {"feedback": feedback_option(FEEDBACK_TICKS, delay_ticks=FEEDBACK_DELAY)}}
 
 
 def run_ticks(rig: Rig, activations: np.ndarray, run_id: str = "contract-1",
@@ -111,6 +124,36 @@ class RigContract:
             plan_on(rig, options={"no_such_feature": 1})
         assert info.value.code == ErrorCode.UNSUPPORTED_FEATURE
         assert info.value.details["option"] == "no_such_feature"
+
+    def test_a_feedback_run_is_driven_by_its_controller(self, rig: Rig) -> None:
+        """As the daemon runs one: planned against the rig's features and the loop's own,
+        begun with the journaled option, each tick read, then the controller's command
+        (from the reading FEEDBACK_DELAY ticks old) driven."""
+        plan = plan_run(feedback_run_body(), WIDE_LIMITS, with_feedback(rig.capabilities()),
+                        SafetyLimits())
+        assert plan.feedback is not None and plan.options["feedback"]["delay_ticks"] == FEEDBACK_DELAY
+        control = Controller(plan.feedback, RATE_HZ, (0.15, 1.0))
+        rig.begin_run("contract-feedback", plan.applied, plan.options, RATE_HZ)
+        angles, commands, used = [], [], []
+        for k in range(plan.n_ticks):
+            sample = rig.read()
+            angles.append((sample.hip_deg, sample.knee_deg))
+            applied, _ = control.tick(k, sample.hip_deg, sample.knee_deg)
+            duty = rig.drive(applied)
+            assert np.all((duty >= 0.0) & (duty <= 1.0))
+            commands.append(control.request)
+            used.append(control.columns)
+        rig.idle(0.15)
+        rig.end_run()
+        columns = np.array(used)
+        np.testing.assert_array_equal(columns[:, :2], desired_rows(FEEDBACK_TICKS)[:, [0, 3]])
+        assert np.isnan(columns[:FEEDBACK_DELAY, 2:]).all()
+        np.testing.assert_array_equal(columns[FEEDBACK_DELAY:, 2:], np.array(angles)[:-FEEDBACK_DELAY])
+        # open loop for the first FEEDBACK_DELAY ticks, then corrected by the readings
+        commands_array = np.array(commands)
+        np.testing.assert_allclose(commands_array[:FEEDBACK_DELAY], open_loop(FEEDBACK_DELAY),
+                                   rtol=0, atol=1e-12)
+        assert np.abs(commands_array[FEEDBACK_DELAY:] - plan.requested[FEEDBACK_DELAY:]).max() > 1e-3
 
     def test_close_twice_and_context_manager(self, rig: Rig) -> None:
         with rig as entered:

@@ -23,7 +23,7 @@ from pi_controller.rigs.replay import LOOP_FLAGS, OWN_RUNS, replay_daemon_config
 from protocol.columns import COLUMN_NAMES, DUTY, ENERGY, FLAG_FAULT, POWER, ROW_DTYPE
 from protocol.errors import RemoteError
 from tests.daemon_inproc import InProcessDaemon
-from tests.rig_contract import RATE_HZ, RigContract, babble, run_ticks
+from tests.rig_contract import RATE_HZ, RigContract, babble, feedback_run_body, run_ticks
 
 #: The sequences the contract suite runs (run_id → activations), recorded once per module.
 CONTRACT_RUNS = {
@@ -52,6 +52,8 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     runs["faulted"] = (babble(30, seed=5), OVERCURRENT)
     twin = babble(20, seed=6)  # the fake rig's noise is seeded by run_id: two recordings differ
     runs["twin-a"], runs["twin-b"] = (twin, {}), (twin, {})
+    feedback = feedback_run_body()
+    runs[feedback["run_id"]] = (feedback["activations"], feedback["options"])
     return record(tmp_path_factory.mktemp("recording"), runs)
 
 
@@ -91,7 +93,8 @@ def test_a_recorded_fault_is_raised_at_its_tick(rig: Rig, recording: Path) -> No
     rows = recorded_rows(recording, "faulted")
     assert rows["flags"][-1] & FLAG_FAULT and len(rows) == 13
     acts = babble(30, seed=5)
-    assert set(rig.capabilities().features) == {"fault"}
+    # the options the recording used (the daemon puts its own `feedback` over the rig's)
+    assert set(rig.capabilities().features) == {"fault", "feedback"}
     rig.begin_run("f", acts, OVERCURRENT, RATE_HZ)
     for k in range(len(rows) - 1):
         rig.read()
