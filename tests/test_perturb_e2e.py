@@ -132,7 +132,7 @@ def refused(tmp_path: Path, *args: str, status: int) -> str:
     (["--direction", "inf"], "argument --direction: 'inf' is not a finite number", 2),
     (["--direction-spread", "200"], "argument --direction-spread: 200 is too large", 2),
     (["--strike-window", "0"], "argument --strike-window: 0 is too small: must be ≥ 1", 2),
-    (["--strike-window", "100"], "--strike-window 100: must be 1..80 ticks (one cycle)", 1),
+    (["--strike-window", "100"], "--strike-window-ticks 100: must be 1..80 ticks (one cycle)", 1),
     (["--tolerance-deg", "-1"], "argument --tolerance-deg: -1 is too small: must be > 0", 2),
     (["--bootstrap", "10"], "argument --bootstrap: 10 is too small: must be ≥ 100", 2),
     (["--refinements", "0"], "argument --refinements: 0 is too small: must be ≥ 1", 2),
