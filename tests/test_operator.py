@@ -112,17 +112,24 @@ def test_babble_in_a_terminal_waits_for_the_operator(fake_daemon: LocalDaemon, t
 
 
 @pytest.mark.slow
-def test_perturb_on_a_rig_that_cannot_strike_counts_down_each_struck_run(
-        fake_daemon: LocalDaemon, tmp_path: Path) -> None:
+def test_perturb_on_a_rig_that_cannot_strike_counts_down_each_struck_run(tmp_path: Path) -> None:
     """The fake rig has no perturbation option: each struck run (and only those) is preceded
-    by its window, a countdown and the bell; the experiment still ends with its summary."""
-    out = subprocess.run(g2p_argv(
-        "air", "perturb", *connection_args(fake_daemon), "--session", str(tmp_path / "k"),
-        "--seed", "3", "--babble-s", "20", "--refinements", "1", "--runs", "2", "--cycles", "8",
-        "--strike-cycle", "4", "--window", "6", "8", "--bootstrap", "100", "--yes", "--quiet"),
-        capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=200)
+    by its window, a countdown and the bell; the experiment still ends with its summary.
+    (Its sensor noise raised from 0.05° to 0.5°: with the default, the 12-bit encoder reads
+    the fake plant's cycles alike to the count, and the return map needs them to vary.)"""
+    with LocalDaemon.start(tmp_path / "d", KeySet.create(tmp_path / "keys"), rig="fake",
+                           extra=LocalDaemon.rig_param_args({"noise_deg": "0.5"})) as daemon:
+        out = perturb_by_hand(daemon, tmp_path)
     assert out.returncode == 0, out.stderr
     cues = [line for line in out.stderr.splitlines() if "strike the limb by hand" in line
             and line.startswith("run ")]
     assert [c.split(":")[0] for c in cues] == ["run k-p01", "run k-p02"]
     assert out.stderr.count(BELL) == 2
+
+
+def perturb_by_hand(daemon: LocalDaemon, tmp_path: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(g2p_argv(
+        "air", "perturb", *connection_args(daemon), "--session", str(tmp_path / "k"),
+        "--seed", "3", "--babble-s", "20", "--refinements", "1", "--runs", "2", "--cycles", "8",
+        "--strike-cycle", "4", "--window", "6", "8", "--bootstrap", "100", "--yes", "--quiet"),
+        capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=200)
