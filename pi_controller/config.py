@@ -72,8 +72,8 @@ class DaemonConfig:
     """Where to write the bound endpoints once serving."""
     seed: int = 0
     """Seed of the rig's noise."""
-    telemetry_decimation: int = 4
-    """Publish every Nth tick (78 Hz / 4 ≈ 20 Hz)."""
+    telemetry_decimation: int = 3
+    """Publish every Nth tick (78 Hz / 3 = 26 Hz: a live view at 20 Hz or more)."""
     realtime: bool = True
     """Try SCHED_FIFO and gc-off during runs."""
     cpu: int | None = None

@@ -374,7 +374,7 @@ def test_telemetry_publishes_decimated_rows_then_the_end(daemon: InProcessDaemon
     daemon.request("start_run", {"run_id": "tm", "activations": acts(41)})
     daemon.wait_done("tm")
     messages = daemon.telemetry
-    assert [m["tick"] for m in messages] == [*range(0, 41, 4), 40]  # decimation 4, then the last
+    assert [m["tick"] for m in messages] == [*range(0, 41, 3), 40]  # decimation 3, then the last
     assert [m["seq"] for m in messages] == list(range(1, len(messages) + 1))
     assert [m["run_seq"] for m in messages] == list(range(len(messages)))
     assert {m["state"] for m in messages[:-1]} == {"running"} and messages[-1]["state"] == "complete"

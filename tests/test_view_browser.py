@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pi_controller.config import DaemonConfig
 from tests.daemon_proc import KeySet, connection_args, g2p_argv, running_daemon
 from tests.feedback_option import RATE_HZ, feedback_option, open_loop
 from tests.view_browser import browser_page, missing, url_line
@@ -101,7 +102,8 @@ def test_a_live_run_arrives_and_moves_the_plots(tmp_path: Path, keys: KeySet) ->
         finally:
             view.terminate()
     assert page.errors == []
-    published = len(range(0, n, 4)) + 1  # every 4th tick, then the final message
+    every = DaemonConfig().telemetry_decimation
+    published = len(range(0, n, every)) + 1  # every 3rd tick (the default), then the last
     assert stats["received"] >= 0.9 * published
     assert stats["desired"] == stats["drawn"]  # a feedback run: each sample's desired angles
     latency = np.asarray(stats["latencies_ms"])
@@ -119,4 +121,4 @@ def test_a_live_run_arrives_and_moves_the_plots(tmp_path: Path, keys: KeySet) ->
                       "sensor_p95_ms": float(np.percentile(sensor_to_screen, 95)),
                       "sensor_max_ms": float(sensor_to_screen.max()), "update_rate_hz": rate_hz}))
     assert 0 < float(np.median(latency)) <= float(np.median(sensor_to_screen)) <= 100.0
-    assert rate_hz >= 15.0  # 78 Hz / 4 = 19.5 Hz published; bursts and a loaded machine aside
+    assert rate_hz >= 15.0  # 78 Hz / 3 = 26 Hz published; bursts and a loaded machine aside
