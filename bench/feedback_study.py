@@ -88,9 +88,12 @@ def plan(seeds: list[int], babbles: list[float], delays: list[float]) -> list[Jo
     return jobs
 
 
-def run_jobs(jobs: list[Job], workers: int, root: Path) -> list[dict[str, Any]]:
+def run_jobs(jobs: list[Any], workers: int, root: Path,
+             failed: list[dict[str, Any]] | None = None) -> list[dict[str, Any]]:
     """Every job's numbers (and wall time, s), `workers` at a time, each worker with a
-    simulated daemon of its own."""
+    simulated daemon of its own. A job is a dataclass with `name`, `condition`, `argv` and
+    `numbers` (as Job). A session that fails raises RuntimeError once all have run, or,
+    given `failed`, is appended there (the job, its wall time and its stderr's end)."""
     from host_learner.local_daemon import KeySet, LocalDaemon
 
     todo: queue.SimpleQueue[Job] = queue.SimpleQueue()
@@ -115,6 +118,14 @@ def run_jobs(jobs: list[Job], workers: int, root: Path) -> list[dict[str, Any]]:
                 with lock:
                     if out.returncode != 0:
                         failures.append(f"{job.name}: {out.stderr.strip()[-500:]}")
+                        if failed is not None:
+                            failed.append({**asdict(job), "name": job.name,
+                                           "condition": job.condition,
+                                           "wall_s": time.monotonic() - t0,
+                                           "returncode": out.returncode,
+                                           "stderr": out.stderr.strip()[-500:]})
+                        print(f"[failed] {job.name} {time.monotonic() - t0:.0f} s",
+                              file=sys.stderr, flush=True)
                         continue
                     done.append({**asdict(job), "name": job.name, "condition": job.condition,
                                  "wall_s": time.monotonic() - t0,
@@ -127,7 +138,7 @@ def run_jobs(jobs: list[Job], workers: int, root: Path) -> list[dict[str, Any]]:
         thread.start()
     for thread in threads:
         thread.join()
-    if failures:
+    if failures and failed is None:
         raise RuntimeError(f"{len(failures)} sessions failed; first: {failures[0]}")
     return sorted(done, key=lambda d: (d["study"], -d["babble_s"], d["condition"], d["seed"]))
 
