@@ -2,6 +2,7 @@
 
     python -m bench.feedback_perturb_study [--seeds 2001-2010] [--workers 2] [--delays 0,50,100]
                                            [--out docs/results/feedback-perturb-study.json]
+                                           [--figure PNG] [--from JSON --figure PNG]
 
 The seeds and conditions of bench/feedback_study.py, one `g2p air perturb` session for each
 pair, against a simulated daemon per worker (virtual clock, CURVE): open loop, and
@@ -37,6 +38,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from bench.common import machine
 from bench.feedback_study import _numbers, _seeds, median_ci, run_jobs
@@ -123,6 +126,55 @@ def summarise(sessions: list[dict[str, Any]], failed: list[dict[str, Any]],
     return out
 
 
+def figure(result: dict[str, Any], path: Path) -> None:
+    """Two panels, one point per session and the median over seeds with its 95 % interval
+    per condition: the session's median return time (a session with no run back drawn
+    above the axis' top, as "none"), and its largest multiplier with the session's interval."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    medians = result["medians"]
+    conditions = ["open", *(f"feedback {d:g} ms" for d in result["plan"]["delays_ms"])]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
+    sessions = result["sessions"]
+    top = max([s["median_return_cycles"] or 0.0 for s in sessions] + [1.0]) * 1.15
+    for c, condition in enumerate(conditions):
+        ran = [s for s in sessions if s["condition"] == condition]
+        jitter = (np.arange(len(ran)) - (len(ran) - 1) / 2) * 0.03
+        back = [s["median_return_cycles"] for s in ran]
+        axes[0].scatter(c + jitter, [top if b is None else b for b in back], s=14,
+                        color=[f"C{c}" if b is not None else "grey" for b in back], zorder=2)
+        lam = np.array([s["max_multiplier"] for s in ran])
+        low, high = np.array([s["max_multiplier_ci"] for s in ran]).T
+        axes[1].errorbar(c + jitter, lam, yerr=[lam - low, high - lam], fmt="o", ms=3.5,
+                         color=f"C{c}", elinewidth=0.8, alpha=0.8, zorder=2)
+        for ax, cell in ((axes[0], medians[condition]["median_return_cycles"]),
+                         (axes[1], medians[condition]["max_multiplier"])):
+            if cell is not None:
+                ax.errorbar(c + 0.3, cell["median"], yerr=[[cell["median"] - cell["ci95"][0]],
+                                                            [cell["ci95"][1] - cell["median"]]],
+                            fmt="s", ms=6, capsize=4, color="black", zorder=3)
+    for ax in axes:
+        ax.set_xticks(range(len(conditions)), [c.replace("feedback ", "feedback\n") for c in conditions])
+        ax.set_xlim(-0.5, len(conditions) - 0.3)
+    axes[0].axhline(top, color="grey", lw=0.5, ls=":")
+    axes[0].text(-0.45, top, "none back", va="bottom", fontsize=8, color="grey")
+    axes[0].set_ylabel("median return time of the session (cycles)")
+    axes[0].set_title("Return to within 1° after the strike")
+    axes[1].axhline(1.0, color="red", lw=0.8)
+    axes[1].set_ylabel("largest Floquet multiplier (session's 95 % interval)")
+    axes[1].set_title("Largest multiplier over the cycle, cycles 12–20")
+    plan = result["plan"]
+    fig.suptitle(f"Strikes, open vs closed loop, simulated rig: seeds {plan['seeds'][0]}–"
+                 f"{plan['seeds'][-1]}, {plan['runs']} runs each; black: median over seeds "
+                 "with 95 % bootstrap interval", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.feedback_perturb_study",
                                      description=__doc__,
@@ -132,7 +184,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--delays", type=_numbers, default=[0.0, 50.0, 100.0],
                         help="injected delays of the feedback runs, ms")
     parser.add_argument("--out", type=Path, default=Path("docs/results/feedback-perturb-study.json"))
+    parser.add_argument("--figure", type=Path, default=None,
+                        help="draw the sessions and medians there (a PNG)")
+    parser.add_argument("--from", dest="source", type=Path, default=None,
+                        help="run nothing: draw --figure from this study's JSON")
     args = parser.parse_args(argv)
+    if args.source is not None:
+        if args.figure is None:
+            parser.error("--from needs --figure")
+        figure(json.loads(args.source.read_text()), args.figure)
+        return 0
     jobs = plan(args.seeds, args.delays)
     conditions = list(dict.fromkeys(job.condition for job in jobs))
     t0 = time.monotonic()
@@ -155,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
+    if args.figure is not None:
+        figure(result, args.figure)
     print(f"{args.out}: {len(sessions)} of {len(jobs)} sessions ran, {len(failed)} failed, "
           f"in {result['wall_s']:.0f} s")
     return 0
