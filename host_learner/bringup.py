@@ -1,8 +1,8 @@
 """Bring-up of a new rig (`g2p bringup`): the measurements every experiment on it depends
 on, taken in one guided pass (docs/bringup.md).
 
-The steps that need no map live here: reading every device once, and, from a short
-babble's map, probe attempts on the belt in both cycle directions, which give the
+The measuring steps live here: reading every device once, and probe attempts through a
+babble's map on the belt in both cycle directions, which give the
 activation-to-kinematics lag (attempts change their activations every tick, a babble
 does not) and show which way the cycles drive the belt. The command
 (`host_learner/commands/bringup.py`) runs them in order with calibration and the
