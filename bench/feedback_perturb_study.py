@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from bench.common import machine
-from bench.feedback_study import _numbers, _seeds, median_ci, run_jobs
+from bench.feedback_study import _numbers, _seeds, condition_of, loop_tag, median_ci, run_jobs
 
 BABBLE_S = 300.0
 REFINEMENTS = 10  #: g2p air perturb's default, the paper's
@@ -62,12 +62,11 @@ class PerturbJob:
 
     @property
     def condition(self) -> str:
-        return "open" if self.delay_ms is None else f"feedback {self.delay_ms:g} ms"
+        return condition_of(self.delay_ms)
 
     @property
     def name(self) -> str:
-        loop = "open" if self.delay_ms is None else f"fb{self.delay_ms:g}"
-        return f"perturb-{loop}-s{self.seed}"
+        return f"perturb-{loop_tag(self.delay_ms)}-s{self.seed}"
 
     def argv(self, connection: list[str], root: Path) -> list[str]:
         feedback = [] if self.delay_ms is None else ["--feedback", "pid", "--delay-ms",

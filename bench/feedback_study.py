@@ -43,6 +43,16 @@ RESAMPLES = 10_000
 JOINTS = ("hip", "knee")
 
 
+def condition_of(delay_ms: float | None) -> str:
+    """A condition's name in tables: "open", or "feedback D ms" (D the injected delay)."""
+    return "open" if delay_ms is None else f"feedback {delay_ms:g} ms"
+
+
+def loop_tag(delay_ms: float | None) -> str:
+    """A condition's tag in session names: "open", or "fbD"."""
+    return "open" if delay_ms is None else f"fb{delay_ms:g}"
+
+
 @dataclass(frozen=True)
 class Job:
     """One session of the study."""
@@ -54,12 +64,11 @@ class Job:
 
     @property
     def condition(self) -> str:
-        return "open" if self.delay_ms is None else f"feedback {self.delay_ms:g} ms"
+        return condition_of(self.delay_ms)
 
     @property
     def name(self) -> str:
-        loop = "open" if self.delay_ms is None else f"fb{self.delay_ms:g}"
-        return f"{self.study.replace('_', '')}-b{self.babble_s:g}-{loop}-s{self.seed}"
+        return f"{self.study.replace('_', '')}-b{self.babble_s:g}-{loop_tag(self.delay_ms)}-s{self.seed}"
 
     def argv(self, connection: list[str], root: Path) -> list[str]:
         command = ["track", "--repeats", "1"] if self.study == "track" else \
