@@ -36,8 +36,8 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
                        "smoothing_window": 4},
         # MATLAB trainlm: its damping, any new best is progress, exact Levenberg–Marquardt
         "MapConfig": {"damping": "trainlm", "min_val_improvement": 0.0, "curvature_samples": None},
-        # Task A: their fixed trajectory, one babble and map 0 for every replicate
-        "SingleSettings": {"trajectory": "authors", "shared_babble": True},
+        # Task A: their fixed trajectory, one babble and map 0 for every replicate, their error
+        "SingleSettings": {"trajectory": "authors", "shared_babble": True, "error": "authors"},
     },
 }
 PROFILE_NAMES = tuple(PROFILES)

@@ -9,6 +9,7 @@ from host_learner.air.metrics import (
     near_limit_mask,
     percent_difference,
     rmse_per_joint,
+    second_half_summed_mse,
     share_near_limits,
     tracking_mse,
 )
@@ -21,6 +22,13 @@ def test_mse_averages_over_samples_and_joints() -> None:
     actual = np.array([[1.0, 0.0], [1.0, 0.0], [2.0, 1.0]])
     # squared errors 1, 0, 0, 4, 0, 9 → 14 / 6
     assert tracking_mse(desired, actual) == pytest.approx(14 / 6)
+
+
+def test_the_authors_error_sums_each_joint_s_mse_over_the_second_half() -> None:
+    desired = np.zeros((4, 2))
+    actual = np.array([[9.0, 9.0], [9.0, 9.0], [1.0, 2.0], [3.0, 0.0]])
+    # second half: hip errors 1, 3 → m.s.e. 5; knee 2, 0 → 2; summed 7 (the first half unseen)
+    assert second_half_summed_mse(desired, actual) == pytest.approx(7.0)
 
 
 def test_rmse_per_joint_and_masked() -> None:

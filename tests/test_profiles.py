@@ -29,8 +29,8 @@ def test_the_authors_profile_sets_their_choices_in_nested_settings() -> None:
     assert config.search == TreadmillConfig().search  # the search rules are the authors' already
     air = apply_profile("authors", AirConfig())
     assert air.cycle.smoothing_window == 4 and air.lag_ticks == 0  # ours: 8 and 2
-    assert apply_profile("authors", SingleSettings()) == SingleSettings(trajectory="authors",
-                                                                        shared_babble=True)
+    assert apply_profile("authors", SingleSettings()) == SingleSettings(
+        trajectory="authors", shared_babble=True, error="authors")
     assert apply_profile("default", TreadmillConfig()) == TreadmillConfig()
 
 
@@ -80,6 +80,7 @@ def test_task_a_under_the_authors_profile_end_to_end(tmp_path: Path) -> None:
     config = session.meta["config"]
     assert config["profile"] == "authors" and config["lag_ticks"] == 0
     assert config["cycle"]["direction"] == "hip_sin" and config["shared_babble"] is True
+    assert config["error"] == "authors"
     assert config["map"]["damping"] == "trainlm" and config["map"]["curvature_samples"] is None
     runs = [e["run_id"] for e in session.events() if e["kind"] == "air_run"]
     assert [r for r in runs if r.endswith("-babble")] == [f"{session.name}-babble"]  # one babble

@@ -93,6 +93,11 @@ class SingleSettings:
     shared_babble: bool = setting(False, "one babble and map 0 for every replicate, as the "
                                          "authors' replicates shared one (so does "
                                          "--babble-session)")
+    error: str = setting("mean", "an attempt's error: mean: m.s.e. over both joints after the "
+                                 "first quarter (the transient); authors: each joint's m.s.e. "
+                                 "over the second half, summed over the joints, as the authors' "
+                                 "hardware code measures it", choices=("mean", "authors"),
+                         flag="--task-a-error")
 
     def __post_init__(self) -> None:
         check(self)

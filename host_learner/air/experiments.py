@@ -68,7 +68,7 @@ def _single_steps(runner: AirRunner, settings: SingleSettings) -> list[Any]:
     for r in runner.steps("replicates", settings.replicates):
         rep = run_replicate(runner, r - 1, replicate_seed(runner.session.seed, r - 1),
                             settings.attempts, trajectory=settings.trajectory,
-                            shared_babble=settings.shared_babble)
+                            shared_babble=settings.shared_babble, error=settings.error)
         replicates.append(rep)
         runner.note(f"replicate {r}: m.s.e. per attempt (deg²) "
                     + " ".join(f"{m:.1f}" for m in rep.mse_deg2) + f"; LM iterations {rep.epochs}")

@@ -25,6 +25,14 @@ def tracking_mse(desired: np.ndarray, actual: np.ndarray) -> float:
     return float(np.mean((d - a) ** 2))
 
 
+def second_half_summed_mse(desired: np.ndarray, actual: np.ndarray) -> float:
+    """The authors' Task A error: each joint's mean squared error over the second half of
+    the samples, summed over the joints, deg² for (N, joints) arrays in degrees."""
+    d, a = _pair(desired, actual)
+    half = len(d) // 2
+    return float(np.sum(np.mean((d[half:] - a[half:]) ** 2, axis=0)))
+
+
 def rmse_per_joint(desired: np.ndarray, actual: np.ndarray,
                    mask: np.ndarray | None = None) -> list[float]:
     """Root mean squared error of each joint (column), degrees; `mask` selects samples."""

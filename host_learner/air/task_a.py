@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from host_learner.air.metrics import tracking_mse
+from host_learner.air.metrics import second_half_summed_mse, tracking_mse
 from host_learner.air.runner import TRAIN_KEY, AirRunner, draw_features, drop_transient
 from host_learner.profiles import AUTHORS_TASK_A_FEATURES
 from host_learner.seeds import derived_seed
@@ -48,10 +48,11 @@ class Replicate:
 
 
 def run_replicate(runner: AirRunner, index: int, seed: int, attempts: int = ATTEMPTS, *,
-                  trajectory: str = "random", shared_babble: bool = False) -> Replicate:
+                  trajectory: str = "random", shared_babble: bool = False,
+                  error: str = "mean") -> Replicate:
     """Babble (or, `shared_babble`, take the session's one babble), draw one trajectory
     (`trajectory` "authors": take the authors' fixed one), then `attempts` attempts each
-    followed by a refinement."""
+    followed by a refinement; each attempt's error as `SingleSettings.error` says."""
     config = runner.config
     prefix = f"{runner.session.name}-r{index:02d}"
     babbled = runner.shared_babble() if shared_babble else runner.babble(prefix, seed)
@@ -66,8 +67,11 @@ def run_replicate(runner: AirRunner, index: int, seed: int, attempts: int = ATTE
     for k in range(1, attempts + 1):
         done = runner.execute(f"{prefix}-a{k}", kin, inverse_map)
         run_s += done.run_s
-        desired, actual = drop_transient(done.desired_deg, done.actual_deg, config.drop_fraction)
-        mse.append(tracking_mse(desired, actual))
+        if error == "authors":
+            mse.append(second_half_summed_mse(done.desired_deg, done.actual_deg))
+        else:
+            mse.append(tracking_mse(*drop_transient(done.desired_deg, done.actual_deg,
+                                                    config.drop_fraction)))
         desired_all.append(done.desired_deg)
         actual_all.append(done.actual_deg)
         data.add_attempt(*done.pairs)

@@ -32,7 +32,7 @@ from host_learner.commands.air_common import (
 from host_learner.commands.rig_args import add_rig_args
 from host_learner.settings import add_options
 
-SINGLE_OPTIONS = ("replicates", "attempts", "trajectory", "shared_babble")
+SINGLE_OPTIONS = ("replicates", "attempts", "trajectory", "shared_babble", "error")
 GENERALIZE_OPTIONS = ("train", "test")
 
 
