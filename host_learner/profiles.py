@@ -28,9 +28,10 @@ AUTHORS_TASK_A_FEATURES = (0.75, 0.95, 1.0, 0.97, 0.85, 0.75, 0.74, 0.95, 0.99, 
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     "default": {},
     "authors": {
-        # activation and angles paired in the same row
-        "TreadmillConfig": {"lag_ticks": 0},
-        "AirConfig": {"lag_ticks": 0},
+        # activation and angles paired in the same row; the babble starts with every motor
+        # at the minimum tension
+        "TreadmillConfig": {"lag_ticks": 0, "babble_start": "lowest"},
+        "AirConfig": {"lag_ticks": 0, "babble_start": "lowest"},
         # hip follows sin θ; ~93 % / 86 % of the range; a 4-sample window, in the air too
         "CycleShape": {"direction": "hip_sin", "range_fraction": (0.93, 0.86),
                        "smoothing_window": 4},

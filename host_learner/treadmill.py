@@ -69,7 +69,7 @@ def training_seed(seed: int, version: int) -> int:
 def babble_activations(seed: int, config: TreadmillConfig) -> np.ndarray:
     """The babble's N×3 activations of a session seed."""
     return babble_sequence(generator(seed, BABBLE_KEY), duration_s=config.babble_s,
-                           rate_hz=config.rate_hz)
+                           rate_hz=config.rate_hz, start=config.babble_start)
 
 
 class MapMaker:

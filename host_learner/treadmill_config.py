@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from host_learner.babble import BABBLE_STARTS
 from host_learner.cycle_shape import CycleShape
 from host_learner.feedback_config import FeedbackSettings
 from host_learner.map_config import DEFAULT_LAG_TICKS, MapConfig
@@ -25,6 +26,10 @@ class TreadmillConfig:
                                       "choices of the authors' published code where ours depart; "
                                       "docs/departures.md)", choices=PROFILE_NAMES)
     babble_s: float = setting(300.0, "babbling duration, s", low=0.0, low_open=True)
+    babble_start: str = setting("drawn", "the babble's first level: drawn like the rest, or "
+                                         "lowest (every motor at the minimum tension until its "
+                                         "first jump, as the authors' code)",
+                                choices=BABBLE_STARTS)
     rate_hz: float = setting(78.0, "loop rate the activations are computed for, Hz", low=0.0,
                              low_open=True)
     cycles: int = setting(20, "cycles per attempt", low=1)

@@ -65,7 +65,8 @@ def open_treadmill_session(request: SessionRequest,
         source, source_config = babble_source(request.babble_session, hello,
                                               allow_changed=request.allow_changed)
         check_lag(request.lag_ticks, source, source_config.lag_ticks)
-        config = replace(config, lag_ticks=source_config.lag_ticks, babble_s=source_config.babble_s)
+        config = replace(config, lag_ticks=source_config.lag_ticks, babble_s=source_config.babble_s,
+                         babble_start=source_config.babble_start)
     recorded = config.to_dict() | ({"kind": "babble"} if request.kind == "babble" else {})
     session = Session.create(root, config=recorded, seed=request.seed, hello=hello)
     if source is not None:
@@ -89,8 +90,8 @@ def babble_source(path: Path, hello: dict[str, Any], *,
                   allow_changed: bool) -> tuple[Session, TreadmillConfig]:
     """The session whose babble and map 0 a new session reuses (`--babble-session`), checked
     (the same rig config unless `allow_changed`, its babble files whole), and its settings as they
-    read back: the new session keeps their lag, on which map 0 was trained, and babble
-    length."""
+    read back: the new session keeps their lag, on which map 0 was trained, and the babble's
+    length and start."""
     source = Session.open(path)
     check_resumable(source, hello, allow_changed=allow_changed)
     babble_events(source)

@@ -23,12 +23,14 @@ NOWHERE = ["--pi", "tcp://127.0.0.1:9", "--insecure", "--timeout", "1"]
 def test_the_authors_profile_sets_their_choices_in_nested_settings() -> None:
     config = apply_profile("authors", TreadmillConfig(profile="authors"))
     assert config.lag_ticks == 0 and config.cycle.direction == "hip_sin"
+    assert config.babble_start == "lowest"
     assert config.cycle.range_fraction == (0.93, 0.86) and config.cycle.smoothing_window == 4
     assert (config.map.damping, config.map.min_val_improvement, config.map.curvature_samples) == \
         ("trainlm", 0.0, None)
     assert config.search == TreadmillConfig().search  # the search rules are the authors' already
     air = apply_profile("authors", AirConfig())
     assert air.cycle.smoothing_window == 4 and air.lag_ticks == 0  # ours: 8 and 2
+    assert air.babble_start == "lowest"
     assert apply_profile("authors", SingleSettings()) == SingleSettings(
         trajectory="authors", shared_babble=True, error="authors")
     assert apply_profile("default", TreadmillConfig()) == TreadmillConfig()

@@ -56,7 +56,7 @@ def test_hello_advertises_the_calibration(daemon: LocalDaemon) -> None:
                          ids=["rig's", "given", "authors-profile"])
 def test_babble_takes_the_rigs_lag_unless_told(daemon: LocalDaemon, tmp_path: Path,
                                                extra: list[str], lag: int) -> None:
-    session = tmp_path / "b"
+    session = tmp_path / f"b{lag}"  # the daemon is shared: one run_id per case
     out = g2p(daemon, "babble", "--babble-s", "5", "--seed", "1", "--quiet", "--session",
               str(session), *extra)
     assert out.returncode == 0, out.stderr

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from host_learner.air.perturb_config import PerturbSettings
+from host_learner.babble import BABBLE_STARTS
 from host_learner.cycle_shape import CycleShape
 from host_learner.feedback_config import FeedbackSettings
 from host_learner.map_config import DEFAULT_LAG_TICKS, MapConfig
@@ -28,6 +29,10 @@ class AirConfig:
                                       "choices of the authors' published code where ours depart; "
                                       "docs/departures.md)", choices=PROFILE_NAMES)
     babble_s: float = setting(300.0, "babbling duration, s", low=0.0, low_open=True)
+    babble_start: str = setting("drawn", "the babble's first level: drawn like the rest, or "
+                                         "lowest (every motor at the minimum tension until its "
+                                         "first jump, as the authors' code)",
+                                choices=BABBLE_STARTS)
     rate_hz: float = setting(78.0, "loop rate, Hz", low=0.0, low_open=True)
     cycles: int = setting(20, "cycles per attempt", low=1)
     feature_low: float = setting(0.2, "lower bound of the random features (the paper's free "
@@ -73,7 +78,7 @@ class AirConfig:
 
 #: The options every air command takes for the shared settings (and with trajectories of
 #: random features, `FEATURE_OPTIONS`).
-AIR_OPTIONS = ("profile", "babble_s", "lag_ticks")
+AIR_OPTIONS = ("profile", "babble_s", "babble_start", "lag_ticks")
 FEATURE_OPTIONS = ("cycles",)
 #: Fewest Task A replicates whose boxplots have quartiles worth drawing.
 MIN_BOX_REPLICATES = 5

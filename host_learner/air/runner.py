@@ -152,7 +152,7 @@ class AirRunner:
             joint_range = inverse_map.joint_range or JointRange.from_angles(angles[:, 0], angles[:, 1])
         else:
             acts = babble_sequence(generator(seed, BABBLE_KEY), duration_s=self.config.babble_s,
-                                   rate_hz=self.config.rate_hz)
+                                   rate_hz=self.config.rate_hz, start=self.config.babble_start)
             columns = self.run(f"{prefix}-babble", acts)
             kin, act = self.pairs(columns)
             angles = self.angles(columns)

@@ -162,7 +162,8 @@ def open_air_session(client: RigClient, root: Path, args: argparse.Namespace, co
         check(settings, hello)
     if getattr(args, "babble_session", None) is not None:
         source, old = babble_source(args.babble_session, hello, allow_changed=args.allow_changed)
-        config = replace(config, lag_ticks=old.lag_ticks, babble_s=old.babble_s)
+        config = replace(config, lag_ticks=old.lag_ticks, babble_s=old.babble_s,
+                         babble_start=old.babble_start)
     seed = args.seed if args.seed is not None else secrets.randbits(32)
     session = Session.create(root, config=experiment.record(config, settings), seed=seed,
                              hello=hello)

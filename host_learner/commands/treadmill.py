@@ -65,7 +65,7 @@ def add_session_args(parser: argparse.ArgumentParser, *, search: bool = True,
 def add_search_args(parser: argparse.ArgumentParser, *, search: bool = True) -> None:
     """The experiment's settings (what `config_from_args` reads) and --quiet; `search` adds
     the search's and the cycle's (`g2p babble` has neither)."""
-    add_options(parser, TreadmillConfig, ("profile", "babble_s"))
+    add_options(parser, TreadmillConfig, ("profile", "babble_s", "babble_start"))
     if search:
         add_options(parser, TreadmillConfig, ("refine",))
     add_options(parser, TreadmillConfig, ("lag_ticks",),
@@ -113,7 +113,7 @@ def config_from_args(args: argparse.Namespace) -> TreadmillConfig:
         if curvature != base.map.curvature_samples and profile != "default":
             raise ConfigError(f"--curvature-samples {args.curvature_samples} contradicts --profile "
                               f"{profile}, which trains with every sample (0)")
-    names = ("babble_s", "lag_ticks") + (("refine",) if hasattr(args, "refine") else ())
+    names = ("babble_s", "babble_start", "lag_ticks") + (("refine",) if hasattr(args, "refine") else ())
     return options_under(profile, base, args, names, cycle=cycle, search=search, feedback=feedback,
                          map=replace(base.map, curvature_samples=curvature))
 
