@@ -14,8 +14,8 @@ each seed's fits in turn so that load on the shared machine hits them alike:
   stop_any    the default with trainlm's stopping rule (min_val_improvement 0: any new best
               validation MSE is progress), Nielsen's damping kept: what the default's
               progress threshold costs (docs/inverse_map.md, "Stopping");
-  until_2026_12  the default before 2026-12-22: 512 curvature samples and a 0.2 % progress
-              threshold, which met the floor on no set (docs/inverse_map.md);
+  samples_2048_progress_01  2,048 curvature samples and a 0.1 % progress threshold, the
+              candidate chosen on the tuning seeds, not the default (docs/inverse_map.md);
   sklearn     MLPRegressor(hidden_layer_sizes=15, activation="logistic", random_state=0)
               on the same training split, scored on the same test split.
 A row per set and case: median test MSE (and its range), median time and its ratio to
@@ -94,8 +94,8 @@ def cases() -> dict[str, Callable[[DataSet, int], Fit]]:
         "trainlm": lm_fitter(dataclasses.replace(default, **TRAINLM_SETTINGS)),
         "exact": lm_fitter(dataclasses.replace(default, curvature_samples=None)),
         "stop_any": lm_fitter(dataclasses.replace(default, min_val_improvement=0.0)),
-        "until_2026_12": lm_fitter(dataclasses.replace(default, curvature_samples=512,
-                                                        min_val_improvement=2e-3)),
+        "samples_2048_progress_01": lm_fitter(dataclasses.replace(
+            default, curvature_samples=2048, min_val_improvement=1e-3)),
         "sklearn": sklearn_fit,
     }
 

@@ -56,7 +56,7 @@ class MapConfig:
     """Training stops ("validation") after this many consecutive epochs without progress
     in the validation MSE (`min_val_improvement`); the best-validation weights are kept in
     every case."""
-    min_val_improvement: float = 1e-3
+    min_val_improvement: float = 2e-3
     """Relative drop of the validation MSE that counts as progress: an epoch progresses if
     its validation MSE is below (1 − this) × that of the last epoch that did (epoch 0 to
     begin with). 0: any new best counts (MATLAB trainlm), and near the end of a fit, where
@@ -69,7 +69,7 @@ class MapConfig:
     that results reproduce bit for bit (at any fixed count; different counts differ in the
     last bits). 1: on a shared machine 2 threads were much slower whenever other jobs held
     a core."""
-    curvature_samples: int | None = 2048
+    curvature_samples: int | None = 512
     """Training samples the Gauss–Newton matrix is built from each epoch; None: all of them
     (plain Levenberg–Marquardt, which any value ≥ n_train also gives). Each epoch takes the
     next block of this many columns of a permutation of the training split seeded by the

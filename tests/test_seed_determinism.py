@@ -20,9 +20,7 @@ pytestmark = pytest.mark.slow
 #: Fields that time or place a step rather than decide or measure it.
 TIMINGS = {"ts", "run_s", "refine_s", "turnaround_s", "wall_s", "imported_from"}
 
-#: kind → the command and its shortest settings. (perturb babbles 12 s: after 6 s, with the
-#: map defaults of 2026-12-22, its struck cycles did not vary from cycle to cycle, and the
-#: return map has no fit without variation.)
+#: kind → the command and its shortest settings.
 COMMANDS: dict[str, list[str]] = {
     "babble": ["babble", "--babble-s", "6"],
     "treadmill": ["treadmill", "--babble-s", "6", "--threshold", "-1000", "--exploit", "1"],
@@ -32,7 +30,7 @@ COMMANDS: dict[str, list[str]] = {
     "coverage": ["air", "coverage", "--cycles", "2", "--babble-s", "6"],
     "track": ["track", "--repeats", "1", "--babble-s", "6"],
     "perturb": ["perturb", "--refinements", "1", "--runs", "2", "--cycles", "6", "--strike-cycle",
-                "3", "--window", "4", "6", "--bootstrap", "100", "--babble-s", "12"],
+                "3", "--window", "4", "6", "--bootstrap", "100", "--babble-s", "6"],
 }
 
 

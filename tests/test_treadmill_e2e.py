@@ -80,13 +80,10 @@ def test_short_session_end_to_end(sim: LocalDaemon, tmp_path: Path) -> None:
     lags = json.loads(scan.stdout)
     assert [fit["lag_ticks"] for fit in lags["fits"]] == [0, 1, 2, 3, 4]
     assert lags["attempts"] == 4 and lags["session_lag_ticks"] == DEFAULT_LAG_TICKS
-    # the simulated rig: an activation shows one tick later, its tension lags another ≈ 1.2.
-    # Four attempts after a 30 s babble do not tell lags 1 to 4 apart (with the map defaults
-    # of 2026-12-22, R² 0.61, 0.63, 0.65, 0.65, 0.69 for lags 0–4, so the scan picks 4);
-    # whole sessions and bring-up's 20 probes do (docs/results.md, docs/bringup.md). What
-    # four attempts do show: pairing in the same row (lag 0) explains them worst.
-    r2 = [f["r2"] for f in lags["fits"]]
-    assert lags["best_lag_ticks"] >= 1 and r2[0] == min(r2), r2
+    # the simulated rig: an activation shows one tick later, its tension lags another ≈ 1.2;
+    # four attempts after a 30 s babble do not separate 1 from 2 (R² 0.87 and 0.85 with the
+    # 4-sample smoothing), whole sessions do (docs/results.md)
+    assert lags["best_lag_ticks"] in (1, 2, 3), [(f["lag_ticks"], round(f["r2"], 4)) for f in lags["fits"]]
 
 
 def _wait_for(predicate, timeout_s: float = 120.0, poll_s: float = 0.005) -> None:  # type: ignore[no-untyped-def]
