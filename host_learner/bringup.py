@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from host_learner.client import RigClient, scene_option
+from host_learner.client import RigClient
 from host_learner.cycle_shape import DIRECTIONS, N_SPOKES, CycleShape
 from host_learner.errors import LearnerError
 from protocol.columns import FLAG_HIP_INVALID, FLAG_KNEE_INVALID, FLAG_POWER_INVALID, MOTORS, POWER
@@ -103,8 +103,3 @@ def probe_shapes() -> list[CycleShape]:
     """The cycle shapes probed: the default's, once in each direction."""
     return [CycleShape(direction=d) for d in DIRECTIONS]
 
-
-def probe_options(offered: Mapping[str, Any], noise_seed: int | None) -> dict[str, Any]:
-    """The run options of a probe: the treadmill scene if offered, and its noise seed."""
-    return {**scene_option(offered, "treadmill"),
-            **({"noise_seed": noise_seed} if noise_seed is not None else {})}

@@ -79,7 +79,7 @@ def step(k: int, what: str) -> None:
 def check_start(args: argparse.Namespace, hello: dict[str, Any]) -> Path:
     """Everything that would stop the bring-up half-way, checked before anything moves; the
     folder to create."""
-    from host_learner.treadmill_session import check_session_name, default_root
+    from host_learner.commands.air_common import session_root
 
     calibration = hello.get("calibration")
     if calibration is None or not calibration["config_file"]:
@@ -90,11 +90,7 @@ def check_start(args: argparse.Namespace, hello: dict[str, Any]) -> Path:
     if not args.yes and not sys.stdin.isatty():
         raise LearnerError("bring-up asks the operator to hold the leg and restart the daemon: "
                            "run it in a terminal, or pass --yes")
-    root: Path = args.session or default_root("bringup")
-    check_session_name(root)
-    if root.exists():
-        raise LearnerError(f"--session: {root} already exists; choose a new folder")
-    return root
+    return session_root(args, "bringup")
 
 
 def wait_for_restart(args: argparse.Namespace, written: dict[str, list[float]]) -> dict[str, Any]:
@@ -171,15 +167,9 @@ def run(args: argparse.Namespace) -> int:
 def measure_on_belt(args: argparse.Namespace, client: Any, hello: dict[str, Any], root: Path,
                     operator: Operator) -> dict[str, Any]:
     """Steps 4–8: babble and map 0, probes, lag, directions, the lag written."""
-    from host_learner.bringup import (
-        Probe,
-        direction_verdict,
-        probe_features,
-        probe_options,
-        probe_shapes,
-    )
+    from host_learner.bringup import Probe, direction_verdict, probe_features, probe_shapes
     from host_learner.lag_scan import best_lag, scan_lags
-    from host_learner.run_sources import noise_seed
+    from host_learner.run_sources import LiveRuns, RunRequest
     from host_learner.session import write_run
     from host_learner.trajectory import JointRange, attempt_activations
     from host_learner.treadmill import live_experiment
@@ -197,17 +187,17 @@ def measure_on_belt(args: argparse.Namespace, client: Any, hello: dict[str, Any]
     inverse_map = session.load_map(0)
     step(5, f"{args.probes} random cycles in each direction on the belt")
     (root / "probes").mkdir()
-    offered = hello.get("features", {})
+    # a probe is a run like any other: the operator asked first, the scene and noise seed sent
+    runs = LiveRuns(client, session, rate_hz=config.rate_hz,
+                    max_fault_retries=config.max_fault_retries, reporter=reporter, operator=operator)
     probes, logs = [], []
     features = probe_features(args.seed, config.search.low, config.search.high, args.probes)
     for shape in probe_shapes():
         for k, f in enumerate(features):
             run_id = f"{session.name}-{shape.direction}-{k:03d}"  # within MAX_SESSION_NAME's room
             acts = attempt_activations(f, inverse_map, joint_range, config.rate_hz, config.cycles, shape)
-            operator.place("treadmill")
-            seed = noise_seed(session, run_id) if "noise_seed" in offered else None
-            result = client.run(run_id, acts, options=probe_options(offered, seed),
-                                rate_hz=config.rate_hz)
+            result = runs.run(RunRequest(k, run_id, acts, "treadmill", retry=False,
+                                         name=f"probe {run_id}")).result
             if result.state != "complete":
                 raise LearnerError(f"probe {run_id} ended {result.state}: {result.summary.get('message')}")
             write_run(root / "probes", run_id, result.columns, result.summary)
