@@ -82,8 +82,7 @@ class PerturbResult:
     def summary(self) -> dict[str, Any]:
         """The headline numbers, then every run's."""
         settings = self.settings
-        back = [r.return_cycles for r in self.runs]
-        returned = np.array([b for b in back if b is not None])
+        returned = np.array([r.return_cycles for r in self.runs if r.return_cycles is not None])
         errors = np.array([r.detected.tick - r.requested["tick"] for r in self.runs
                            if r.requested is not None and r.detected is not None], dtype=int)
         # before the strike: from cycle 5 (the paper drops the first 4, the start's transient)
@@ -101,10 +100,7 @@ class PerturbResult:
             "features": rep.features,
             "refinement_mse_deg2": rep.mse_deg2,
             "refinement_epochs": rep.epochs,
-            "runs": len(self.runs),
-            "runs_returned": int(len(returned)),
-            "return_cycles": back,
-            "median_return_cycles": float(np.median(returned)) if len(returned) else None,
+            **return_times(self.runs),
             "max_return_cycles": float(returned.max()) if len(returned) else None,
             "tolerance_deg": settings.tolerance_deg,
             "median_pre_strike_deviation_deg": float(np.median(pre)) if pre else None,
@@ -118,6 +114,15 @@ class PerturbResult:
                       "window_cycles": [12, 20]},
             "run_results": [r.to_dict() for r in self.runs],
         }
+
+
+def return_times(runs: list[StruckRun]) -> dict[str, Any]:
+    """How many struck runs there were and came back, each one's return time (cycles, None
+    if it did not return) and the median of those that did."""
+    back = [r.return_cycles for r in runs]
+    returned = [b for b in back if b is not None]
+    return {"runs": len(runs), "runs_returned": len(returned), "return_cycles": back,
+            "median_return_cycles": float(np.median(returned)) if returned else None}
 
 
 def analyse_session(session: Session, settings: PerturbSettings

@@ -20,8 +20,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from host_learner.air.config import AirConfig, PerturbExperimentSettings
 from host_learner.air.perturb_config import (
     PERTURB_OPTIONS,
@@ -64,7 +62,7 @@ def run_analyse(args: argparse.Namespace) -> int:
     """The struck runs of a recorded session, analysed under its settings with the options
     given; the headline printed (or one JSON object)."""
     from host_learner.air.experiments import AIR_EXPERIMENTS
-    from host_learner.air.perturb import CYCLE_SAMPLES, analyse_session
+    from host_learner.air.perturb import CYCLE_SAMPLES, analyse_session, return_times
     from host_learner.session import Session, SessionError
 
     session = Session.open_recorded(args.session)
@@ -79,12 +77,8 @@ def run_analyse(args: argparse.Namespace) -> int:
         raise ConfigError(f"{flag_of(PerturbSettings, 'analysis_window')} {first} {last}: "
                           f"{exc.why}") from None
     runs, stability = analyse_session(session, settings)
-    back = [r.return_cycles for r in runs]
-    returned = sorted(b for b in back if b is not None)
-    summary = {"session": str(session.root), "runs": len(runs), "runs_returned": len(returned),
-               "return_cycles": back, "tolerance_deg": settings.tolerance_deg,
-               "median_return_cycles": float(np.median(returned)) if returned else None,
-               "stability": stability.summary(),
+    summary = {"session": str(session.root), **return_times(runs),
+               "tolerance_deg": settings.tolerance_deg, "stability": stability.summary(),
                "run_results": [r.to_dict() for r in runs]}
     if args.json:
         print(json.dumps(summary, sort_keys=True))
@@ -96,7 +90,7 @@ def run_analyse(args: argparse.Namespace) -> int:
           f"{st['max_multiplier']:.2f} ({100 * st['confidence']:.0f} % interval {low:.2f}–{high:.2f}), "
           + ("stable" if st["stable"] else "UNSTABLE"))
     median = summary["median_return_cycles"]
-    print(f"{len(returned)} of {len(runs)} returned within {settings.tolerance_deg:g}°; median "
+    print(f"{summary['runs_returned']} of {len(runs)} returned within {settings.tolerance_deg:g}°; median "
           + (f"{median:.2f} cycles after the strike" if median is not None else "—"))
     for r in runs:
         cycles = "did not return" if r.return_cycles is None else f"{r.return_cycles:.2f} cycles"
