@@ -1,6 +1,10 @@
 """Motor babbling (docs/learner.md): per motor, each tick the activation jumps with
 probability 1/rate (about once a second) to a uniform value in [low, 1]; else it holds.
-The first level is drawn like the rest, or (`start="lowest"`, the authors' code) is `low`."""
+The first level is drawn like the rest, or (`start="lowest"`, the authors' code) is `low`.
+
+A motor whose draws give no jump after the first tick (chance about e^-T for T seconds:
+1.8 % per motor at 4 s, never in practice at 300 s) jumps once at the middle tick instead,
+so that a short babble still varies every motor and its map can scale every column."""
 
 from __future__ import annotations
 
@@ -21,6 +25,7 @@ def babble_sequence(rng: np.random.Generator, *, duration_s: float = BABBLE_S,
     n = int(round(duration_s * rate_hz))
     jumps = rng.random((n, 3)) < 1.0 / rate_hz
     jumps[0] = True
+    jumps[n // 2, ~jumps[1:].any(axis=0)] = True
     values = rng.uniform(low, high, size=(n, 3))
     if start == "lowest":
         values[0] = low

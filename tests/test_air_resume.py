@@ -122,7 +122,7 @@ def test_resume_and_babble_session_mistakes_are_one_line_and_create_nothing(tmp_
         # a session of another kind is not resumed by this command
         other = tmp_path / "cov"
         out = subprocess.run(g2p_argv("air", "coverage", *connection_args(daemon), "--session", str(other),
-                                 "--babble-s", "4", "--cycles", "2", "--quiet"),
+                                 "--babble-s", "4", "--cycles", "2", "--seed", "3", "--quiet"),
                              capture_output=True, text=True, timeout=300)
         assert out.returncode == 0, out.stderr
         out = subprocess.run(g2p_argv(*TASK_A[:2], *connection_args(daemon), "--session", str(other),
