@@ -17,8 +17,8 @@ from host_learner.settings import SettingError, check, read, setting
 #: Hip and knee limits of the simulated rig (sim_bridge SimParams defaults), degrees; a real
 #: rig's are given on the command line (`--joint-limits`).
 SIM_JOINT_LIMITS_DEG = ((-60.0, 60.0), (-110.0, 10.0))
-#: The cycle of the air experiments (see AirConfig.cycle).
-AIR_CYCLE = CycleShape(smoothing_window=8)
+#: The cycle of the air experiments (see AirConfig.cycle): the treadmill's.
+AIR_CYCLE = CycleShape()
 
 
 @dataclass(frozen=True)
@@ -48,10 +48,8 @@ class AirConfig:
     max_fault_retries: int = setting(2, "retries of a run that faulted (same activations, new "
                                         "run_id)", low=0)
     cycle: CycleShape = field(default_factory=lambda: AIR_CYCLE)
-    """How features become a cycle. The air results in docs/results.md were measured with a
-    smoothing window of 8, the treadmill default when they ran; the treadmill's default
-    has since moved to 4 (docs/learner.md), and the air experiments keep 8 until they are
-    measured again at 4."""
+    """How features become a cycle: the treadmill's, smoothing window 4 included (8 until
+    the pinned evaluation of docs/results.md; sessions recorded before keep theirs)."""
     map: MapConfig = field(default_factory=MapConfig)
     #: open loop (the default) or a feedback run for every movement on desired kinematics
     feedback: FeedbackSettings = field(default_factory=FeedbackSettings)

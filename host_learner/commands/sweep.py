@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from host_learner.commands import sweep_all
 from host_learner.commands.treadmill import add_search_args, config_from_args
 from host_learner.errors import LearnerError
 from protocol.cli_args import key_value, positive_float, positive_int, seed_int
@@ -58,6 +59,7 @@ def register(subparsers: Any) -> None:
     treadmill.add_argument("--json", action="store_true", help="print the sweep's numbers as JSON")
     add_search_args(treadmill)
     treadmill.set_defaults(func=run)
+    sweep_all.register(experiments)
 
 
 def rig_overrides(items: list[tuple[str, str]]) -> dict[str, str]:

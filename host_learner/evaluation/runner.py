@@ -1,0 +1,177 @@
+"""Running an evaluation plan's jobs: each a `g2p` command, as a user would type it, against
+a simulated daemon (virtual clock, CURVE keys of its own), `workers` at a time.
+
+    <out>/<entry>/seed-NNNN/        the job's session (docs/sessions.md)
+    <out>/<entry>/seed-NNNN.json    what the job did: the job, exit status, wall time (s),
+                                    the commit it ran at, and the command's JSON summary
+                                    or its error line
+
+A worker keeps one daemon while its jobs share a rig and starts another when the rig
+changes (a daemon's noise follows each session's seed, so sharing one changes nothing).
+Running the plan again keeps every finished job, the failed ones too (a failure is a
+result, counted; `retry_failed` runs them again), and resumes a session that a stopped
+runner left unfinished. The jobs run at one commit: a job recorded at another refuses the
+run unless `allow_changed`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from host_learner.evaluation.plan import Job, PlanError
+from host_learner.session import SESSION_NAME
+from host_learner.sweep import THREAD_VARIABLES, thread_budget
+from protocol.files import write_atomic
+from protocol.versions import code_commit
+
+RESULT_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class JobResult:
+    """A job's outcome as its result file holds it."""
+
+    job: Job
+    exit: int  #: the command's exit status (0: finished)
+    wall_s: float
+    code: dict[str, Any]  #: `code_commit()` of the runner
+    summary: dict[str, Any] | None  #: the command's summary (`--json`), None when it failed
+    error: str | None  #: the command's last stderr line when it failed
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"format": RESULT_FORMAT, "job": self.job.to_dict(), "exit": self.exit,
+                "wall_s": self.wall_s, "code": self.code, "summary": self.summary,
+                "error": self.error}
+
+
+def result_path(root: Path, job: Job) -> Path:
+    return root / f"{job.name}.json"
+
+
+def read_result(root: Path, job: Job) -> JobResult | None:
+    """The job's recorded result, or None; a PlanError if it was recorded for other settings."""
+    path = result_path(root, job)
+    if not path.is_file():
+        return None
+    data = json.loads(path.read_text())
+    if data.get("job") != job.to_dict():
+        raise PlanError(f"{path} was recorded for other settings ({data.get('job')}); the plan now "
+                        f"says {job.to_dict()}: use another --out, or remove the file")
+    return JobResult(job, data["exit"], data["wall_s"], data["code"], data["summary"], data["error"])
+
+
+def check_commit(results: list[JobResult], code: dict[str, Any], allow_changed: bool) -> None:
+    """Refuse to add jobs at another commit than those already run (one evaluation, one
+    commit) unless `allow_changed`; a dirty tree is refused likewise."""
+    if allow_changed:
+        return
+    if code.get("dirty"):
+        raise PlanError("the checkout has uncommitted changes: an evaluation runs at a commit "
+                        "(commit first, or --allow-changed)")
+    recorded = sorted({str(r.code["commit"]) for r in results if r.code.get("commit")})
+    if recorded and recorded != [code.get("commit")]:
+        raise PlanError(f"jobs of this evaluation ran at commit {recorded[0][:10]}, "
+                        f"this code is {str(code.get('commit'))[:10]}: run it from that commit "
+                        "(a git worktree), or --allow-changed")
+
+
+def command_argv(job: Job, connection: list[str], session: Path, resume: bool) -> list[str]:
+    """The `g2p` command line of `job` (the interpreter running this, its host_learner)."""
+    return [sys.executable, "-m", "host_learner.cli", *job.command, *connection,
+            "--session", str(session), "--seed", str(job.seed), *(["--resume"] if resume else []),
+            *job.args, "--quiet", "--json", "--yes"]
+
+
+def run_jobs(root: Path, jobs: list[Job], *, workers: int,
+             on_result: Callable[[JobResult], None] = lambda result: None) -> list[JobResult]:
+    """Run `jobs` (none of them finished yet), `workers` at a time; every result is written
+    to its file and passed to `on_result` as it arrives, in the caller's thread."""
+    from host_learner.local_daemon import KeySet, LocalDaemon
+
+    todo: queue.SimpleQueue[Job] = queue.SimpleQueue()
+    for job in jobs:
+        todo.put(job)
+    arrived: queue.SimpleQueue[JobResult | BaseException] = queue.SimpleQueue()
+    code = code_commit()
+    threads = str(thread_budget(workers))
+    env = {**os.environ, **{name: threads for name in THREAD_VARIABLES}, "PYTHONUNBUFFERED": "1"}
+
+    def work() -> None:
+        try:
+            with tempfile.TemporaryDirectory(prefix="g2p-eval-") as tmp:
+                keys = KeySet.create(Path(tmp) / "keys")
+                daemon: LocalDaemon | None = None
+                rig: tuple[tuple[str, str], ...] | None = None
+                try:
+                    while True:
+                        try:
+                            job = todo.get_nowait()
+                        except queue.Empty:
+                            return
+                        if daemon is None or rig != job.rig:
+                            if daemon is not None:
+                                daemon.stop()
+                            daemon = LocalDaemon.start(
+                                Path(tmp) / f"daemon-{time.monotonic_ns()}", keys, rig="sim",
+                                extra=LocalDaemon.rig_param_args(dict(job.rig)), env=env)
+                            rig = job.rig
+                        connection = ["--pi", daemon.endpoint, "--keys", str(keys.host_dir),
+                                      "--pi-key", str(keys.daemon_public)]
+                        arrived.put(run_one(root, job, connection, env, code))
+                finally:
+                    if daemon is not None:
+                        daemon.stop()
+        except BaseException as exc:  # a daemon that would not start: reported, not lost
+            arrived.put(exc)
+
+    pool = [threading.Thread(target=work, daemon=True) for _ in range(min(workers, len(jobs)))]
+    for thread in pool:
+        thread.start()
+    results: list[JobResult] = []
+    pending = len(jobs)
+    while pending:
+        item = arrived.get()
+        if isinstance(item, BaseException):
+            for thread in pool:
+                thread.join()
+            raise item
+        results.append(item)
+        on_result(item)
+        pending -= 1
+    for thread in pool:
+        thread.join()
+    return results
+
+
+def run_one(root: Path, job: Job, connection: list[str], env: dict[str, str],
+            code: dict[str, Any]) -> JobResult:
+    """Run (or resume) one job's session and record its result."""
+    session = root / job.name
+    session.parent.mkdir(parents=True, exist_ok=True)
+    resume = (session / SESSION_NAME).is_file()
+    started = time.monotonic()
+    done = subprocess.run(command_argv(job, connection, session, resume), capture_output=True,
+                          text=True, env=env)
+    wall = time.monotonic() - started
+    summary, error = None, None
+    if done.returncode == 0:
+        printed = json.loads(done.stdout)
+        summary = printed.get("summary", printed)
+    else:
+        lines = [line for line in done.stderr.splitlines() if line.strip()]
+        error = lines[-1] if lines else f"exit {done.returncode} and nothing on stderr"
+    result = JobResult(job, done.returncode, wall, code, summary, error)
+    write_atomic(result_path(root, job), json.dumps(result.to_dict(), indent=1, sort_keys=True,
+                                                    default=str) + "\n")
+    return result
