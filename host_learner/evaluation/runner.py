@@ -6,8 +6,9 @@ a simulated daemon (virtual clock, CURVE keys of its own), `workers` at a time.
                                     the commit it ran at, and the command's JSON summary
                                     or its error line
 
-A worker keeps one daemon while its jobs share a rig and starts another when the rig
-changes (a daemon's noise follows each session's seed, so sharing one changes nothing).
+Every job gets a daemon of its own, started for it and stopped after it: the run ids of a
+session follow its folder's name, so the jobs `a/seed-0001` and `b/seed-0001` would
+collide on one daemon (`run_id_conflict`), and a fresh rig is what a sweep's run gets.
 Running the plan again keeps every finished job, the failed ones too (a failure is a
 result, counted; `retry_failed` runs them again), and resumes a session that a stopped
 runner left unfinished. The jobs run at one commit: a job recorded at another refuses the
@@ -109,29 +110,18 @@ def run_jobs(root: Path, jobs: list[Job], *, workers: int,
 
     def work() -> None:
         try:
-            with tempfile.TemporaryDirectory(prefix="g2p-eval-") as tmp:
-                keys = KeySet.create(Path(tmp) / "keys")
-                daemon: LocalDaemon | None = None
-                rig: tuple[tuple[str, str], ...] | None = None
+            while True:
                 try:
-                    while True:
-                        try:
-                            job = todo.get_nowait()
-                        except queue.Empty:
-                            return
-                        if daemon is None or rig != job.rig:
-                            if daemon is not None:
-                                daemon.stop()
-                            daemon = LocalDaemon.start(
-                                Path(tmp) / f"daemon-{time.monotonic_ns()}", keys, rig="sim",
-                                extra=LocalDaemon.rig_param_args(dict(job.rig)), env=env)
-                            rig = job.rig
+                    job = todo.get_nowait()
+                except queue.Empty:
+                    return
+                with tempfile.TemporaryDirectory(prefix="g2p-eval-") as tmp:
+                    keys = KeySet.create(Path(tmp) / "keys")
+                    with LocalDaemon.start(Path(tmp) / "daemon", keys, rig="sim", env=env,
+                                           extra=LocalDaemon.rig_param_args(dict(job.rig))) as daemon:
                         connection = ["--pi", daemon.endpoint, "--keys", str(keys.host_dir),
                                       "--pi-key", str(keys.daemon_public)]
                         arrived.put(run_one(root, job, connection, env, code))
-                finally:
-                    if daemon is not None:
-                        daemon.stop()
         except BaseException as exc:  # a daemon that would not start: reported, not lost
             arrived.put(exc)
 
