@@ -22,7 +22,7 @@ is open loop in every condition, and a seed's conditions share it (the same `--s
 Per session the study keeps the summary's `median_return_cycles` (over the runs that
 returned; None if none did), `runs_returned` of `runs`, and the largest multiplier with the
 session's own 95 % interval. Per condition: medians over seeds with 95 % percentile-bootstrap
-intervals over seeds (bench.feedback_study.median_ci). A session that fails (a non-zero
+intervals over seeds (host_learner.evaluation.statistics.median_ci). A session that fails (a non-zero
 exit, e.g. "the section states do not vary") is counted and listed with its message, never
 dropped silently.
 """
@@ -42,7 +42,8 @@ from typing import Any
 import numpy as np
 
 from bench.common import machine
-from bench.feedback_study import _numbers, _seeds, condition_of, loop_tag, median_ci, run_jobs
+from bench.feedback_study import _numbers, _seeds, condition_of, loop_tag, run_jobs
+from host_learner.evaluation.statistics import median_ci
 
 BABBLE_S = 300.0
 REFINEMENTS = 10  #: g2p air perturb's default, the paper's

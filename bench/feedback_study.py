@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 
 from bench.common import machine
+from host_learner.evaluation.statistics import median_ci
 
-RESAMPLES = 10_000
 JOINTS = ("hip", "knee")
 
 
@@ -150,15 +150,6 @@ def run_jobs(jobs: list[Any], workers: int, root: Path,
     if failures and failed is None:
         raise RuntimeError(f"{len(failures)} sessions failed; first: {failures[0]}")
     return sorted(done, key=lambda d: (d["study"], -d["babble_s"], d["condition"], d["seed"]))
-
-
-def median_ci(values: list[float]) -> dict[str, Any]:
-    """Median of `values` and its 95 % percentile-bootstrap interval over them."""
-    data = np.asarray(values, dtype=np.float64)
-    rng = np.random.default_rng(0)
-    resampled = np.median(data[rng.integers(0, len(data), (RESAMPLES, len(data)))], axis=1)
-    low, high = np.percentile(resampled, [2.5, 97.5])
-    return {"median": float(np.median(data)), "ci95": [float(low), float(high)], "n": len(data)}
 
 
 def summarise(sessions: list[dict[str, Any]], longest: float) -> dict[str, Any]:

@@ -38,7 +38,7 @@ from host_learner.progress import Reporter
 from host_learner.recording import Recording
 from host_learner.run_sources import RunRequest, RunSource
 from host_learner.search import Search, SearchState
-from host_learner.seeds import derived_seed, generator
+from host_learner.seeds import BABBLE_KEY, FEATURE_KEY, TRAIN_KEY, derived_seed, generator
 from host_learner.session import Session
 from host_learner.trajectory import JointRange, attempt_activations, attempt_kinematics
 from host_learner.treadmill_config import TreadmillConfig
@@ -47,10 +47,6 @@ from host_learner.treadmill_session import babble_origin
 if TYPE_CHECKING:
     from host_learner.inverse_map import InverseMap, TrainingRecord
 
-BABBLE_KEY = 0
-ATTEMPT_KEY = 1
-TRAIN_KEY = 2
-
 #: Labels of the two replays of the best features: through the map that earned the best
 #: reward, and through the last map of the session.
 REPLAYS = ("best_map", "final_map")
@@ -58,7 +54,7 @@ REPLAYS = ("best_map", "final_map")
 
 def attempt_rng(seed: int, attempt: int) -> np.random.Generator:
     """The generator of attempt `attempt` (1-based) of a session."""
-    return generator(seed, ATTEMPT_KEY, attempt)
+    return generator(seed, FEATURE_KEY, attempt)
 
 
 def training_seed(seed: int, version: int) -> int:

@@ -11,8 +11,8 @@ import pytest
 
 from host_learner.air.config import SIM_JOINT_LIMITS_DEG
 from host_learner.air.metrics import near_limit_mask
-from host_learner.air.runner import BABBLE_KEY, generator
 from host_learner.babble import babble_sequence
+from host_learner.seeds import BABBLE_KEY, generator
 from sim_bridge.params import SimParams
 from sim_bridge.sim_rig import SimRig
 from tests.rig_contract import run_ticks

@@ -176,6 +176,9 @@ def test_a_plan_runs_end_to_end_counts_its_failure_and_runs_again_without_redoin
         assert result["summary"]["seed"] == seed and result["summary"]["status"] == "finished"
         assert result["code"]["commit"] is not None
         assert (out / "treadmill" / "default" / f"seed-{seed:04d}" / "session.json").is_file()
+    for figure in ("treadmill-default-best_so_far.png", "treadmill-default-reward_power.png",
+                   "treadmill-arms.png"):
+        assert (out / "figures" / figure).stat().st_size > 10_000
     broken = entries["coverage/broken"]
     assert broken["finished"] == 0 and len(broken["failed"]) == 1
     assert "too few for a lag of 9999 ticks" in broken["failed"][0]["error"]

@@ -37,7 +37,7 @@ from host_learner.operator import Operator
 from host_learner.progress import Reporter
 from host_learner.recording import Recording
 from host_learner.run_sources import RunRequest, RunSource
-from host_learner.seeds import derived_seed, generator
+from host_learner.seeds import BABBLE_KEY, FEATURE_KEY, TRAIN_KEY, derived_seed, generator
 from host_learner.session import Session, SessionError
 from host_learner.trajectory import JointRange
 
@@ -45,9 +45,6 @@ if TYPE_CHECKING:
     from host_learner.feedback import FeedbackRun
     from host_learner.inverse_map import InverseMap, TrainingRecord
 
-BABBLE_KEY = 0  #: spawn key of the babbling activations
-FEATURE_KEY = 1  #: spawn key of the feature draws (then the trajectory's index)
-TRAIN_KEY = 2  #: spawn key of each map version's split and initialisation (then the version)
 
 
 def draw_features(seed: int, index: int, config: AirConfig) -> np.ndarray:

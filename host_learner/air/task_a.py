@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 
 from host_learner.air.metrics import second_half_summed_mse, tracking_mse
-from host_learner.air.runner import TRAIN_KEY, AirRunner, draw_features, drop_transient
+from host_learner.air.runner import AirRunner, draw_features, drop_transient
 from host_learner.profiles import AUTHORS_TASK_A_FEATURES
-from host_learner.seeds import derived_seed
+from host_learner.seeds import TRAIN_KEY, derived_seed
 from host_learner.trajectory import attempt_kinematics
 
 ATTEMPTS = 5

@@ -15,14 +15,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from host_learner.air.metrics import percent_difference, tracking_mse
-from host_learner.air.runner import (
-    TRAIN_KEY,
-    AirRunner,
-    Babbled,
-    draw_features,
-    drop_transient,
-)
-from host_learner.seeds import derived_seed
+from host_learner.air.runner import AirRunner, Babbled, draw_features, drop_transient
+from host_learner.seeds import TRAIN_KEY, derived_seed
 from host_learner.trajectory import attempt_kinematics
 
 if TYPE_CHECKING:

@@ -7,8 +7,9 @@ simulated rig of its own seed, `--workers` at a time; then the evaluation's summ
 The plan's format: docs/evaluation.md. Running the same command again keeps every finished
 job (a failed one too: it is counted; --retry-failed runs it again) and resumes a session
 left unfinished. The jobs of one folder run at one commit (--allow-changed to mix). Writes
-<out>/evaluation.json (medians with 95 % bootstrap intervals, failures counted) and prints
-one line per entry.
+<out>/evaluation.json (medians with 95 % bootstrap intervals, failures counted) and
+<out>/figures/ (Fig. 4a and 4b per treadmill entry, the arms side by side), and prints one
+line per entry.
 """
 
 from __future__ import annotations
@@ -77,22 +78,31 @@ def run(args: argparse.Namespace) -> int:
     failures = 0
     with tqdm(total=len(todo), desc="evaluation", unit="job", disable=args.quiet or None,
               file=sys.stderr) as bar:
+        plain = not args.quiet and not sys.stderr.isatty()  # a log: a line per job
+
         def arrived(result: Any) -> None:
             nonlocal failures
             failures += result.exit != 0
-            bar.set_postfix_str(f"{result.job.name}: {'ok' if result.exit == 0 else 'failed'} "
-                                f"{result.wall_s:.0f} s")
+            status = f"{result.job.name}: {'ok' if result.exit == 0 else 'failed'} {result.wall_s:.0f} s"
+            bar.set_postfix_str(status)
             bar.update()
+            if plain:
+                print(f"[{bar.n}/{len(todo)}] {status}", file=sys.stderr, flush=True)
         run_jobs(root, todo, workers=workers, on_result=arrived)
     wall = time.monotonic() - t0
     summary = evaluation_summary(root, plan, wall if todo else None)
     write_atomic(root / "evaluation.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
+    from host_learner.evaluation.figures import write_figures
+
+    figures = write_figures(root, plan, summary)
     if args.json:
         print(json.dumps(summary, indent=1, sort_keys=True))
     else:
         for name, entry in summary["entries"].items():
             print(entry_line(name, entry))
         print(f"summary: {root / 'evaluation.json'}")
+        if figures:
+            print(f"figures: {figures[0].parent} ({len(figures)})")
     if failures:
         print(f"{failures} of {len(todo)} jobs failed (counted in the summary; --retry-failed "
               "runs them again)", file=sys.stderr)

@@ -5,7 +5,8 @@ of its numbers as a median with a 95 % bootstrap interval over what it is a samp
                      (runs that crossed), attempt of the best, exploitation gain (mm), final
                      best (mm), the best run, the final map's replay of the best (mm), and
                      Fig. 4b's number: within a run, Spearman's rank correlation of each
-                     attempt's reward with its mean power
+                     attempt's reward with its mean power, over every attempt and over
+                     those at or above the threshold (the attempts Fig. 4b plots)
     air single       over replicates (Task A): the m.s.e. of each attempt (deg²), its change
                      from the first to the last, the share that ended below their first, and
                      the Levenberg–Marquardt epochs of each training
@@ -43,7 +44,7 @@ Samples = dict[str, list[Any]]
 def treadmill_samples(results: list[tuple[JobResult, Path]]) -> Samples:
     out: Samples = {key: [] for key in ("crossed", "attempts_to_cross", "best_attempt",
                                         "exploit_gain_mm", "best_reward_mm", "replay_final_map_mm",
-                                        "reward_power_spearman")}
+                                        "reward_power_spearman", "reward_power_spearman_above")}
     for result, session in results:
         s = result.summary or {}
         out["crossed"].append(bool(s.get("crossed")))
@@ -54,6 +55,9 @@ def treadmill_samples(results: list[tuple[JobResult, Path]]) -> Samples:
         out["replay_final_map_mm"].append(((s.get("replay") or {}).get("final_map") or {}).get("reward_mm"))
         rewards, power = attempts_reward_power(session)
         out["reward_power_spearman"].append(spearman(rewards, power))
+        threshold = s.get("threshold_mm", 64.0)
+        above = [(r, p) for r, p in zip(rewards, power, strict=True) if r >= threshold]
+        out["reward_power_spearman_above"].append(spearman([r for r, _ in above], [p for _, p in above]))
     return out
 
 
