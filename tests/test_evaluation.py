@@ -16,6 +16,7 @@ from scipy import stats
 from host_learner.evaluation.plan import Job, PlanError, read_plan
 from host_learner.evaluation.runner import JobResult, check_commit
 from host_learner.evaluation.statistics import median_ci, spearman
+from host_learner.evaluation.tables import grid_claims
 from tests.daemon_proc import g2p_argv
 
 TREADMILL = '["--babble-s", "15", "--max-explore", "3", "--exploit", "1"]'
@@ -139,6 +140,21 @@ def test_statistics_median_interval_and_rank_correlation() -> None:
     assert spearman([1, 2], [2, 1]) is None and spearman([1, 1, 1], [1, 2, 3]) is None
 
 
+def test_the_grid_claims_count_the_cells_they_hold_in() -> None:
+    def entry(crossed: int, gain: float, best: float) -> dict:
+        return {"finished": 5, "seeds": [1, 2, 3, 4, 5],
+                "numbers": {"crossed": {"true": crossed, "n": 5}, "exploit_gain_mm": {"median": gain},
+                            "best_reward_mm": {"median": best}}}
+    entries = {"grid/default/f1": entry(5, 10.0, 120.0), "grid/no-refine/f1": entry(5, 0.0, 100.0),
+               "grid/default/f2": entry(4, 0.0, 90.0), "grid/no-refine/f2": entry(5, 5.0, 95.0),
+               "grid/default/f3": {**entry(5, 1.0, 1.0), "finished": 3}}
+    claims = grid_claims(entries)
+    assert "| every run crossed 64 mm | 1 of 2 |" in claims
+    assert "| exploitation improved the best (median gain > 0) | 1 of 2 |" in claims
+    assert "| refinement helped (median final best above no-refine's) | 1 of 2 |" in claims
+    assert "(3 cells)" in claims
+
+
 def test_jobs_of_another_commit_or_a_dirty_tree_are_refused() -> None:
     job = Job("a", ("treadmill",), 1, (), ())
     done = [JobResult(job, 0, 1.0, {"commit": "a" * 40, "dirty": False}, {}, None)]
@@ -179,6 +195,9 @@ def test_a_plan_runs_end_to_end_counts_its_failure_and_runs_again_without_redoin
     for figure in ("treadmill-default-best_so_far.png", "treadmill-default-reward_power.png",
                    "treadmill-arms.png"):
         assert (out / "figures" / figure).stat().st_size > 10_000
+    tables = (out / "evaluation.md").read_text()
+    assert "### treadmill" in tables and "| runs that crossed 64 mm | " in tables
+    assert "| sessions finished (failed) | 0 of 1 (1) |" in tables  # coverage/broken
     broken = entries["coverage/broken"]
     assert broken["finished"] == 0 and len(broken["failed"]) == 1
     assert "too few for a lag of 9999 ticks" in broken["failed"][0]["error"]

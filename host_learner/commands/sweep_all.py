@@ -8,8 +8,8 @@ The plan's format: docs/evaluation.md. Running the same command again keeps ever
 job (a failed one too: it is counted; --retry-failed runs it again) and resumes a session
 left unfinished. The jobs of one folder run at one commit (--allow-changed to mix). Writes
 <out>/evaluation.json (medians with 95 % bootstrap intervals, failures counted) and
-<out>/figures/ (Fig. 4a and 4b per treadmill entry, the arms side by side), and prints one
-line per entry.
+<out>/figures/ (Fig. 4a and 4b per treadmill entry, the arms side by side) and
+<out>/evaluation.md (its tables), and prints one line per entry (--markdown: the tables).
 """
 
 from __future__ import annotations
@@ -41,6 +41,8 @@ def register(experiments: Any) -> None:
     parser.add_argument("--dry-run", action="store_true",
                         help="list the jobs that would run, and run none")
     parser.add_argument("--json", action="store_true", help="print the evaluation's summary as JSON")
+    parser.add_argument("--markdown", action="store_true",
+                        help="print the summary's tables as Markdown (also written to <out>/evaluation.md)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -64,8 +66,8 @@ def run(args: argparse.Namespace) -> int:
                   + "".join(f" [rig {k}={v}]" for k, v in job.rig))
         print(f"{len(todo)} of {len(chosen)} jobs to run", file=sys.stderr)
         return 0
-    check_commit([r for r in recorded.values() if r is not None], code_commit(), args.allow_changed)
-    if todo:
+    if todo:  # summarising finished jobs again is no new measurement: any commit may
+        check_commit([r for r in recorded.values() if r is not None], code_commit(), args.allow_changed)
         _check_rigs({job.rig for job in todo})
     workers = min(args.workers or os.cpu_count() or 1, max(1, len(todo)))
     root.mkdir(parents=True, exist_ok=True)
@@ -95,8 +97,14 @@ def run(args: argparse.Namespace) -> int:
     from host_learner.evaluation.figures import write_figures
 
     figures = write_figures(root, plan, summary)
+    from host_learner.evaluation.tables import markdown
+
+    tables = markdown(summary)
+    write_atomic(root / "evaluation.md", tables)
     if args.json:
         print(json.dumps(summary, indent=1, sort_keys=True))
+    elif args.markdown:
+        print(tables, end="")
     else:
         for name, entry in summary["entries"].items():
             print(entry_line(name, entry))

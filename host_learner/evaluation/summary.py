@@ -18,8 +18,8 @@ of its numbers as a median with a 95 % bootstrap interval over what it is a samp
     perturb          over seeds: the median return time (cycles), the share of struck runs
                      that returned within the tolerance, the largest Floquet multiplier
 
-Written to `<out>/evaluation.json` with the plan, the commits the jobs ran at and the
-machine; `g2p sweep all` prints its table.
+Written to `<out>/evaluation.json` with the plan, the commits the jobs ran at, the code
+that summarised them (`summarised_by`) and the machine; `g2p sweep all` prints its table.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import numpy as np
 from host_learner.evaluation.plan import Job, Plan
 from host_learner.evaluation.runner import JobResult, read_result
 from host_learner.evaluation.statistics import median_ci, spearman
-from protocol.versions import machine
+from protocol.versions import code_commit, machine
 
 SUMMARY_FORMAT = 1
 Samples = dict[str, list[Any]]
@@ -173,11 +173,18 @@ def entry_summary(root: Path, jobs: list[Job]) -> dict[str, Any]:
 
 
 def evaluation_summary(root: Path, plan: Plan, wall_s: float | None) -> dict[str, Any]:
-    """Every entry's summary (module docstring), keyed by entry name."""
+    """Every entry's summary (module docstring), keyed by entry name; `wall_s` is this
+    invocation's, `span_s` the time from the first recorded job's start to the last one's
+    end (from the result files' modification times: a folder copied elsewhere loses it)."""
     by_entry: dict[str, list[Job]] = {}
     for job in plan.jobs:
         by_entry.setdefault(job.entry, []).append(job)
     entries = {name: entry_summary(root, jobs) for name, jobs in by_entry.items()}
+    finished = [(p.stat().st_mtime, read_result(root, job)) for job in plan.jobs
+                if (p := root / f"{job.name}.json").is_file()]
+    span = (max(t for t, _ in finished) - min(t - r.wall_s for t, r in finished if r is not None)
+            if finished else None)
     commits = sorted({c for e in entries.values() for c in e["commits"]})
     return {"format": SUMMARY_FORMAT, "kind": "evaluation", "plan": plan.text, "commits": commits,
-            "machine": machine(), "wall_s": wall_s, "entries": entries}
+            "summarised_by": code_commit(), "machine": machine(), "wall_s": wall_s,
+            "span_s": span, "entries": entries}
