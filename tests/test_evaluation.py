@@ -6,7 +6,9 @@ a failure counted and kept, a second run that keeps everything, a retry."""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -153,6 +155,32 @@ def test_the_grid_claims_count_the_cells_they_hold_in() -> None:
     assert "| exploitation improved the best (median gain > 0) | 1 of 2 |" in claims
     assert "| refinement helped (median final best above no-refine's) | 1 of 2 |" in claims
     assert "(3 cells)" in claims
+
+
+@pytest.mark.slow
+def test_a_stopped_evaluation_leaves_no_process_and_no_result_and_resumes_its_session(
+        tmp_path: Path) -> None:
+    plan = write(tmp_path, '[[entry]]\nname = "t"\ncommand = ["treadmill"]\n'
+                           'seeds = { first = 5, count = 1 }\n'
+                           'args = ["--babble-s", "60", "--max-explore", "2", "--exploit", "1"]\n')
+    out = tmp_path / "out"
+    argv = g2p_argv("sweep", "all", "--plan", str(plan), "--out", str(out), "--allow-changed", "--quiet")
+    runner = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
+    session = out / "t" / "seed-0005"
+    deadline = time.monotonic() + 120
+    while not (session / "session.json").is_file():  # the job has made its session
+        assert time.monotonic() < deadline and runner.poll() is None
+        time.sleep(0.1)
+    runner.send_signal(signal.SIGTERM)
+    _, stderr = runner.communicate(timeout=120)
+    assert runner.returncode == 143, stderr
+    assert not (out / "t" / "seed-0005.json").exists()
+    leftovers = subprocess.run(["pgrep", "-f", str(session)], capture_output=True, text=True).stdout
+    assert leftovers == "", leftovers
+    done = subprocess.run([*argv, "--json"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((out / "t" / "seed-0005.json").read_text())
+    assert result["exit"] == 0 and result["summary"]["status"] == "finished"
 
 
 def test_jobs_of_another_commit_or_a_dirty_tree_are_refused() -> None:

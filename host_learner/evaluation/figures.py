@@ -84,7 +84,7 @@ def treadmill_arms_figure(entries: dict[str, Any], arms: list[str], path: Path) 
         _dots(left, i, samples["attempts_to_cross"], "tab:blue")
         _dots(right, i, samples["best_reward_mm"], "tab:green")
         crossed = entries[name]["numbers"]["crossed"]
-        labels.append(f"{name.split('/', 1)[1]}\n{crossed['true']}/{crossed['n']} crossed")
+        labels.append(f"{name.split('/', 1)[-1]}\n{crossed['true']}/{crossed['n']} crossed")
     for ax, label in ((left, "attempts to cross 64 mm (runs that crossed)"),
                       (right, "final best reward (mm of belt travel)")):
         ax.set_xticks(range(len(arms)), labels, fontsize=8)
@@ -105,7 +105,7 @@ def task_a_figure(entries: dict[str, Any], arms: list[str], path: Path) -> Path:
         low = [numbers[f"mse_deg2_attempt_{a}"]["ci95"][0] for a in attempts]
         high = [numbers[f"mse_deg2_attempt_{a}"]["ci95"][1] for a in attempts]
         n = numbers[f"mse_deg2_attempt_{attempts[0]}"]["n"]
-        ax.plot(attempts, medians, "o-", color=colour, label=f"{name.split('/', 1)[1]} ({n} replicates)")
+        ax.plot(attempts, medians, "o-", color=colour, label=f"{name.split('/', 1)[-1]} ({n} replicates)")
         ax.fill_between(attempts, low, high, color=colour, alpha=0.2)
     ax.set_xlabel("attempt (a refinement after each)")
     ax.set_ylabel("tracking m.s.e. (deg²), median over replicates")

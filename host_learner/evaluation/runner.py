@@ -39,6 +39,10 @@ from protocol.versions import code_commit
 RESULT_FORMAT = 1
 
 
+class Interrupted(Exception):
+    """A job stopped by the runner itself (Ctrl-C, SIGTERM): not a result."""
+
+
 @dataclass(frozen=True)
 class JobResult:
     """A job's outcome as its result file holds it."""
@@ -108,9 +112,13 @@ def run_jobs(root: Path, jobs: list[Job], *, workers: int,
     threads = str(thread_budget(workers))
     env = {**os.environ, **{name: threads for name in THREAD_VARIABLES}, "PYTHONUNBUFFERED": "1"}
 
+    stopping = threading.Event()
+    running: set[subprocess.Popen[str]] = set()
+    lock = threading.Lock()
+
     def work() -> None:
         try:
-            while True:
+            while not stopping.is_set():
                 try:
                     job = todo.get_nowait()
                 except queue.Empty:
@@ -121,7 +129,7 @@ def run_jobs(root: Path, jobs: list[Job], *, workers: int,
                                            extra=LocalDaemon.rig_param_args(dict(job.rig))) as daemon:
                         connection = ["--pi", daemon.endpoint, "--keys", str(keys.host_dir),
                                       "--pi-key", str(keys.daemon_public)]
-                        arrived.put(run_one(root, job, connection, env, code))
+                        arrived.put(run_one(root, job, connection, env, code, (running, lock, stopping)))
         except BaseException as exc:  # a daemon that would not start: reported, not lost
             arrived.put(exc)
 
@@ -129,39 +137,58 @@ def run_jobs(root: Path, jobs: list[Job], *, workers: int,
     for thread in pool:
         thread.start()
     results: list[JobResult] = []
-    pending = len(jobs)
-    while pending:
-        item = arrived.get()
-        if isinstance(item, BaseException):
-            for thread in pool:
-                thread.join()
-            raise item
-        results.append(item)
-        on_result(item)
-        pending -= 1
-    for thread in pool:
-        thread.join()
+    try:
+        while len(results) < len(jobs):
+            item = arrived.get()
+            if isinstance(item, BaseException):
+                raise item
+            results.append(item)
+            on_result(item)
+    except BaseException:
+        # Ctrl-C, SIGTERM or a worker's error: stop the jobs in flight (their sessions stay
+        # resumable and no result is written for them) and let each worker stop its daemon
+        stopping.set()
+        with lock:
+            for proc in running:
+                proc.terminate()
+        raise
+    finally:
+        for thread in pool:
+            thread.join()
     return results
 
 
-def run_one(root: Path, job: Job, connection: list[str], env: dict[str, str],
-            code: dict[str, Any]) -> JobResult:
-    """Run (or resume) one job's session and record its result."""
+def run_one(root: Path, job: Job, connection: list[str], env: dict[str, str], code: dict[str, Any],
+            registry: tuple[set[subprocess.Popen[str]], threading.Lock, threading.Event]) -> JobResult:
+    """Run (or resume) one job's session and record its result; the job's process is in
+    `registry` while it runs, so that a stopping runner can terminate it."""
     session = root / job.name
     session.parent.mkdir(parents=True, exist_ok=True)
     resume = (session / SESSION_NAME).is_file()
+    running, lock, stopping = registry
     started = time.monotonic()
-    done = subprocess.run(command_argv(job, connection, session, resume), capture_output=True,
-                          text=True, env=env)
+    with lock:
+        if stopping.is_set():
+            raise Interrupted(f"{job.name}: not started")
+        proc = subprocess.Popen(command_argv(job, connection, session, resume), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, env=env)
+        running.add(proc)
+    try:
+        stdout, stderr = proc.communicate()
+    finally:
+        with lock:
+            running.discard(proc)
+    if stopping.is_set():  # terminated by a stopping runner: no result, the session resumes
+        raise Interrupted(f"{job.name}: stopped")
     wall = time.monotonic() - started
     summary, error = None, None
-    if done.returncode == 0:
-        printed = json.loads(done.stdout)
+    if proc.returncode == 0:
+        printed = json.loads(stdout)
         summary = printed.get("summary", printed)
     else:
-        lines = [line for line in done.stderr.splitlines() if line.strip()]
-        error = lines[-1] if lines else f"exit {done.returncode} and nothing on stderr"
-    result = JobResult(job, done.returncode, wall, code, summary, error)
+        lines = [line for line in stderr.splitlines() if line.strip()]
+        error = lines[-1] if lines else f"exit {proc.returncode} and nothing on stderr"
+    result = JobResult(job, proc.returncode, wall, code, summary, error)
     write_atomic(result_path(root, job), json.dumps(result.to_dict(), indent=1, sort_keys=True,
                                                     default=str) + "\n")
     return result
