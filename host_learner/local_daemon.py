@@ -61,11 +61,12 @@ class LocalDaemon:
               journal: Path | None = None, config: Path | None = None,
               extra: Sequence[str] = (), launcher: Sequence[str] = (),
               ready_timeout_s: float = 60.0, ready_file: Path | None = None,
-              env: Mapping[str, str] | None = None) -> LocalDaemon:
+              env: Mapping[str, str] | None = None, new_session: bool = False) -> LocalDaemon:
         """Launch the daemon and wait until its ready file (`ready_file`, default one of its
         own in `workdir`) appears. `launcher` prefixes the command (e.g. `nice -n 5`, or
         `setpriv ...` to run it with fewer privileges); `env` replaces this process's
-        environment for it."""
+        environment for it; `new_session` keeps the terminal's Ctrl-C from reaching it (its
+        owner stops it)."""
         workdir.mkdir(parents=True, exist_ok=True)
         journal = journal or workdir / "journal"
         tag = str(time.monotonic_ns())
@@ -82,7 +83,8 @@ class LocalDaemon:
         cmd += list(extra)
         with open(stderr_path, "wb") as err:
             proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, cwd=workdir,
-                                    env={**(os.environ if env is None else env), "PYTHONUNBUFFERED": "1"})
+                                    env={**(os.environ if env is None else env), "PYTHONUNBUFFERED": "1"},
+                                    start_new_session=new_session)
         deadline = time.monotonic() + ready_timeout_s
         while not ready.exists():
             if proc.poll() is not None:

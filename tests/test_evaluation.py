@@ -95,8 +95,22 @@ BAD = [
     ("twice", '[[entry]]\nname = "a"\ncommand = ["treadmill"]\nseeds = { first = 1, count = 2 }\n'
               '[[entry]]\nname = "a"\ncommand = ["perturb"]\nseeds = { first = 2, count = 1 }\n',
      "two jobs share the folder a/seed-0002"),
+    ("not an option", '[[entry]]\nname = "a"\ncommand = ["treadmill"]\nseeds = { first = 1, count = 1 }\n'
+                      'args = ["--replicates", "5"]\n', "--replicates is not an option of g2p treadmill"),
     ("no axis", '[[grid]]\nname = "g"\ncommand = ["treadmill"]\nseeds = { first = 1, count = 1 }\n'
                 'arms = { a = [] }\n', r"grid 1 \(g\): needs at least one \[\[grid.axis\]\]"),
+    ("overlapping axes", '[[grid]]\nname = "g"\ncommand = ["treadmill"]\nseeds = { first = 1, count = 1 }\n'
+                         'arms = { a = [] }\n[[grid.axis]]\nlabel = "f"\nfactors = [1]\nbase = { x = 1 }\n'
+                         '[[grid.axis]]\nlabel = "g"\nfactors = [2]\nbase = { x = 2 }\n',
+     r"axis 2 \(g\): x is already set by another axis"),
+    ("abbreviated option", '[[entry]]\nname = "a"\ncommand = ["treadmill"]\n'
+                           'seeds = { first = 1, count = 1 }\nargs = ["--sess", "x"]\n',
+     "args must not set --session"),
+    ("boolean seed", '[[entry]]\nname = "a"\ncommand = ["treadmill"]\nseeds = { first = true, count = 1 }\n',
+     r"entry 1 \(a\): seeds must be"),
+    ("nested", '[[entry]]\nname = "a"\ncommand = ["treadmill"]\nseeds = { first = 1, count = 1 }\n'
+               '[[entry]]\nname = "a/b"\ncommand = ["treadmill"]\nseeds = { first = 1, count = 1 }\n',
+     "the entry a would hold another entry's folder"),
     ("bad factor", '[[grid]]\nname = "g"\ncommand = ["treadmill"]\nseeds = { first = 1, count = 1 }\n'
                    'arms = { a = [] }\n[[grid.axis]]\nlabel = "f"\nfactors = [0]\nbase = { x = 1 }\n',
      r"axis 1 \(f\): factors must be a list of positive numbers"),
@@ -234,8 +248,10 @@ def test_a_plan_runs_end_to_end_counts_its_failure_and_runs_again_without_redoin
                                         else {"m0_hip_arm_m": "0.0168", "m1_hip_arm_m": "0.0288"})
         assert entries[cell]["numbers"]["share_near_limits"]["n"] == 1
     # the same command again: nothing to run, the same numbers, the failure still counted
+    written = {p: p.stat().st_mtime_ns for p in out.rglob("seed-*.json") if p.parent.name != "runs"}
     again, second = sweep()
-    assert "0 of 5 jobs" in again.stderr or again.stderr == ""
+    assert again.stderr == ""  # no job ran, none failed
+    assert {p: p.stat().st_mtime_ns for p in written} == written
     assert second["entries"]["treadmill/default"]["samples"] == treadmill["samples"]
     assert len(second["entries"]["coverage/broken"]["failed"]) == 1
     # --retry-failed runs the failure again (it fails again, the same way)

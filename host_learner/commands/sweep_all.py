@@ -132,8 +132,9 @@ def entry_line(name: str, entry: dict[str, Any]) -> str:
     key = HEADLINES.get(" ".join(entry["command"]))
     number = entry["numbers"].get(key) if key else None
     if number and number.get("median") is not None:
-        low, high = number["ci95"]
-        text += f"; {key} {number['median']:.4g} [{low:.4g}, {high:.4g}]"
+        text += f"; {key} {number['median']:.4g}"
+        if number["ci95"] is not None:
+            text += f" [{number['ci95'][0]:.4g}, {number['ci95'][1]:.4g}]"
     return text
 
 

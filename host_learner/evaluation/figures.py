@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from host_learner.evaluation.plan import Plan
+from host_learner.evaluation.runner import read_result
 from host_learner.evaluation.statistics import median_ci
 from host_learner.report.plots import new_figure, save
 from host_learner.report.summary import attempt_events, treadmill_summary
@@ -19,6 +20,9 @@ from host_learner.session import SESSION_NAME, Session
 
 FIGURES = "figures"
 THRESHOLD_MM = 64.0  #: the paper's threshold, drawn on the treadmill figures
+#: One colour per arm of a figure (arms beyond the tenth are not drawn).
+COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+           "tab:gray", "tab:olive", "tab:cyan")
 
 
 def write_figures(root: Path, plan: Plan, summary: dict[str, Any]) -> list[Path]:
@@ -28,16 +32,14 @@ def write_figures(root: Path, plan: Plan, summary: dict[str, Any]) -> list[Path]
     entries = summary["entries"]
     by_command: dict[str, list[str]] = {}
     for name, entry in entries.items():
-        if entry["finished"]:
+        if entry["finished"] and not entry.get("grid"):  # a grid's cells are its tables' matter
             by_command.setdefault(" ".join(entry["command"]), []).append(name)
     for name in by_command.get("treadmill", []):
-        if name.startswith("grid/"):
-            continue
         runs = treadmill_runs(root, plan, name)
         stem = name.replace("/", "-")
         written.append(stairs_figure(runs, THRESHOLD_MM, out / f"{stem}-best_so_far.png"))
         written.append(power_figure(runs, THRESHOLD_MM, out / f"{stem}-reward_power.png"))
-    arms = [n for n in by_command.get("treadmill", []) if not n.startswith("grid/")]
+    arms = by_command.get("treadmill", [])
     if arms:
         written.append(treadmill_arms_figure(entries, arms, out / "treadmill-arms.png"))
     if by_command.get("air single"):
@@ -57,7 +59,8 @@ def treadmill_runs(root: Path, plan: Plan, entry: str) -> list[Run]:
     jobs = [job for job in plan.jobs if job.entry == entry]
     for index, job in enumerate(jobs):
         folder = root / job.name
-        if (folder / SESSION_NAME).is_file():
+        result = read_result(root, job)
+        if result is not None and result.exit == 0 and (folder / SESSION_NAME).is_file():
             session = Session.open(folder)
             runs.append((run_label(index), treadmill_summary(session), attempt_events(session)))
     return runs
@@ -72,7 +75,8 @@ def _dots(ax: Any, position: float, values: list[float], colour: str) -> None:
     ax.plot(position + jitter, known, "o", color=colour, ms=4, alpha=0.7)
     described = median_ci(known)
     ax.plot([position - 0.25, position + 0.25], [described["median"]] * 2, color="black", lw=2)
-    ax.plot([position, position], described["ci95"], color="black", lw=1)
+    if described["ci95"] is not None:
+        ax.plot([position, position], described["ci95"], color="black", lw=1)
 
 
 def treadmill_arms_figure(entries: dict[str, Any], arms: list[str], path: Path) -> Path:
@@ -98,12 +102,13 @@ def treadmill_arms_figure(entries: dict[str, Any], arms: list[str], path: Path) 
 def task_a_figure(entries: dict[str, Any], arms: list[str], path: Path) -> Path:
     """Task A: the median m.s.e. of each attempt over the replicates, with its interval."""
     fig, (ax,) = new_figure(7.5, 4.6)
-    for name, colour in zip(arms, ("tab:blue", "tab:orange", "tab:green", "tab:red"), strict=False):
+    for name, colour in zip(arms, COLOURS, strict=False):
         numbers = entries[name]["numbers"]
         attempts = sorted(int(k.rsplit("_", 1)[1]) for k in numbers if k.startswith("mse_deg2_attempt_"))
         medians = [numbers[f"mse_deg2_attempt_{a}"]["median"] for a in attempts]
-        low = [numbers[f"mse_deg2_attempt_{a}"]["ci95"][0] for a in attempts]
-        high = [numbers[f"mse_deg2_attempt_{a}"]["ci95"][1] for a in attempts]
+        bands = [numbers[f"mse_deg2_attempt_{a}"]["ci95"] or [m, m] for a, m in zip(attempts, medians,
+                                                                                       strict=True)]
+        low, high = [b[0] for b in bands], [b[1] for b in bands]
         n = numbers[f"mse_deg2_attempt_{attempts[0]}"]["n"]
         ax.plot(attempts, medians, "o-", color=colour, label=f"{name.split('/', 1)[-1]} ({n} replicates)")
         ax.fill_between(attempts, low, high, color=colour, alpha=0.2)

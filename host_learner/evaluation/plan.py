@@ -30,6 +30,7 @@ import itertools
 import re
 import tomllib
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +41,7 @@ COMMANDS = (("treadmill",), ("air", "single"), ("air", "generalize"), ("air", "t
             ("air", "coverage"), ("perturb",))
 #: Options the runner sets itself, refused in an entry's args.
 RUNNER_OPTIONS = ("--pi", "--keys", "--pi-key", "--insecure", "--seed", "--session", "--resume",
-                  "--json", "--quiet", "--view", "--babble-session", "--allow-changed")
+                  "--json", "--quiet", "--yes", "--view", "--babble-session", "--allow-changed")
 NAME = re.compile(r"^[a-z0-9][a-z0-9._-]*(/[a-z0-9][a-z0-9._-]*)*$")
 MAX_SEEDS = 1000
 
@@ -58,6 +59,7 @@ class Job:
     seed: int
     args: tuple[str, ...]
     rig: tuple[tuple[str, str], ...]  #: simulated rig parameters, KEY → VALUE text, sorted
+    grid: str = ""  #: the [[grid]] the job is a cell of ("" for an [[entry]]'s)
 
     @property
     def name(self) -> str:
@@ -115,7 +117,8 @@ def read_plan(path: Path) -> Plan:
         where = f"{path}: entry {i + 1}"
         _fields(entry, {"name", "command", "seeds", "args", "rig"}, where)
         name = _name(entry, where)
-        command, seeds, args = _command(entry, where), _seeds(entry, where), _args(entry, where)
+        command, seeds = _command(entry, where), _seeds(entry, where)
+        args = _args(entry, where, command)
         rig = _rig(entry.get("rig", {}), f"{where} ({name}): rig")
         jobs += [Job(name, command, seed, args, rig) for seed in seeds]
     for i, grid in enumerate(_tables(data, "grid", path)):
@@ -124,10 +127,16 @@ def read_plan(path: Path) -> Plan:
         jobs += _grid_jobs(grid, where)
     if not jobs:
         raise PlanError(f"{path}: the plan has no [[entry]] or [[grid]]")
-    names = [job.name for job in jobs]
-    twice = next((n for n in names if names.count(n) > 1), None)
-    if twice is not None:
-        raise PlanError(f"{path}: two jobs share the folder {twice} (entry names must differ)")
+    seen: set[str] = set()
+    for job in jobs:
+        if job.name in seen:
+            raise PlanError(f"{path}: two jobs share the folder {job.name} (entry names must differ)")
+        seen.add(job.name)
+    entries = {job.entry for job in jobs}
+    nested = next((e for e in sorted(entries) if any(other.startswith(e + "/") for other in entries)), None)
+    if nested is not None:
+        raise PlanError(f"{path}: the entry {nested} would hold another entry's folder (names must "
+                        "not be a folder of another entry)")
     return Plan(tuple(jobs), text)
 
 
@@ -141,6 +150,7 @@ def _grid_jobs(grid: dict[str, Any], where: str) -> list[Job]:
     if not isinstance(axes, list) or not axes:
         raise PlanError(f"{where} ({name}): needs at least one [[grid.axis]]")
     levels: list[list[tuple[str, dict[str, str]]]] = []
+    seen: set[str] = set()
     for k, axis in enumerate(axes):
         at = f"{where} ({name}) axis {k + 1}"
         if not isinstance(axis, dict):
@@ -157,11 +167,15 @@ def _grid_jobs(grid: dict[str, Any], where: str) -> list[Job]:
         if not isinstance(base, dict) or not base or not all(
                 isinstance(v, int | float) and not isinstance(v, bool) for v in base.values()):
             raise PlanError(f"{at} ({label}): base must be a table of rig parameter → number")
-        levels.append([(f"{label}{f:g}", {key: f"{value * f:.6g}" for key, value in base.items()})
+        twice = sorted(seen & set(base))
+        if twice:
+            raise PlanError(f"{at} ({label}): {twice[0]} is already set by another axis")
+        seen |= set(base)
+        levels.append([(f"{label}{f:g}", {key: _number(value * f) for key, value in base.items()})
                        for f in factors])
     jobs: list[Job] = []
     for arm, options in arms.items():
-        arm_args = _args({"args": options}, f"{where} ({name}) arm {arm}")
+        arm_args = _args({"args": options}, f"{where} ({name}) arm {arm}", command)
         for cell in itertools.product(*levels):
             params: dict[str, str] = {}
             for _, values in cell:
@@ -170,9 +184,16 @@ def _grid_jobs(grid: dict[str, Any], where: str) -> list[Job]:
             if not NAME.match(entry):
                 raise PlanError(f"{where}: arm {arm!r} makes the folder name {entry!r}, "
                                 "which is not lower-case letters, digits, '.', '_' and '-'")
-            jobs += [Job(entry, command, seed, arm_args, tuple(sorted(params.items())))
+            jobs += [Job(entry, command, seed, arm_args, tuple(sorted(params.items())), name)
                      for seed in seeds]
     return jobs
+
+
+def _number(value: float) -> str:
+    """A rig value as the daemon reads it: 12 significant digits, enough for any value a
+    plan writes, while the float noise of a product (0.55 × 0.7 = 0.38499999999999995)
+    reads as the number meant (0.385)."""
+    return f"{value:.12g}"
 
 
 def _tables(data: dict[str, Any], key: str, path: Path) -> list[dict[str, Any]]:
@@ -209,27 +230,51 @@ def _seeds(table: dict[str, Any], where: str) -> range:
     first = seeds.get("first") if isinstance(seeds, dict) else None
     count = seeds.get("count") if isinstance(seeds, dict) else None
     if not (isinstance(seeds, dict) and set(seeds) == {"first", "count"}
-            and isinstance(first, int) and isinstance(count, int)
+            and type(first) is int and type(count) is int
             and first >= 0 and 1 <= count <= MAX_SEEDS and first + count <= 2**32):
         raise PlanError(f"{where} ({table.get('name')}): seeds must be {{ first = S, count = N }} "
                         f"with S ≥ 0 and 1 ≤ N ≤ {MAX_SEEDS}, got {seeds!r}")
     return range(first, first + count)
 
 
-def _args(table: dict[str, Any], where: str) -> tuple[str, ...]:
+def _args(table: dict[str, Any], where: str, command: tuple[str, ...]) -> tuple[str, ...]:
     args = table.get("args", [])
     if not isinstance(args, list) or not all(isinstance(a, str) for a in args):
         raise PlanError(f"{where}: args must be a list of strings, got {args!r}")
+    known = command_options(command)
     for arg in args:
+        if not arg.startswith("--") or arg == "--":
+            continue
         option = arg.split("=", 1)[0]
-        if option in RUNNER_OPTIONS:
-            raise PlanError(f"{where}: args must not set {option} (the runner sets it for every job)")
+        meant = option
+        if option not in known:  # argparse reads an unambiguous abbreviation as the option
+            matches = sorted(o for o in known if o.startswith(option))
+            if len(matches) != 1:
+                also = f" (it abbreviates {', '.join(matches)})" if matches else ""
+                raise PlanError(f"{where}: {option} is not an option of g2p {' '.join(command)}{also}")
+            meant = matches[0]
+        if meant in RUNNER_OPTIONS:
+            raise PlanError(f"{where}: args must not set {meant} (the runner sets it for every job)")
     return tuple(args)
+
+
+@cache
+def command_options(command: tuple[str, ...]) -> frozenset[str]:
+    """The long options of `g2p COMMAND`, read from its parser."""
+    import argparse
+
+    from host_learner.cli import build_parser
+
+    parser: argparse.ArgumentParser = build_parser(command[0])
+    for word in command:
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        parser = sub.choices[word]
+    return frozenset(s for a in parser._actions for s in a.option_strings if s.startswith("--"))
 
 
 def _rig(rig: Any, where: str) -> tuple[tuple[str, str], ...]:
     if not isinstance(rig, dict) or not all(
             isinstance(v, int | float | str) and not isinstance(v, bool) for v in rig.values()):
         raise PlanError(f"{where} must be a table of parameter → number, got {rig!r}")
-    return tuple(sorted((key, value if isinstance(value, str) else f"{value:.6g}")
+    return tuple(sorted((key, value if isinstance(value, str) else _number(value))
                         for key, value in rig.items()))

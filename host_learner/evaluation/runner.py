@@ -125,7 +125,7 @@ def run_jobs(root: Path, jobs: list[Job], *, workers: int,
                     return
                 with tempfile.TemporaryDirectory(prefix="g2p-eval-") as tmp:
                     keys = KeySet.create(Path(tmp) / "keys")
-                    with LocalDaemon.start(Path(tmp) / "daemon", keys, rig="sim", env=env,
+                    with LocalDaemon.start(Path(tmp) / "daemon", keys, rig="sim", env=env, new_session=True,
                                            extra=LocalDaemon.rig_param_args(dict(job.rig))) as daemon:
                         connection = ["--pi", daemon.endpoint, "--keys", str(keys.host_dir),
                                       "--pi-key", str(keys.daemon_public)]
@@ -171,7 +171,8 @@ def run_one(root: Path, job: Job, connection: list[str], env: dict[str, str], co
         if stopping.is_set():
             raise Interrupted(f"{job.name}: not started")
         proc = subprocess.Popen(command_argv(job, connection, session, resume), stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True, env=env)
+                                stderr=subprocess.PIPE, text=True, env=env,
+                                start_new_session=True)  # Ctrl-C reaches the runner alone
         running.add(proc)
     try:
         stdout, stderr = proc.communicate()
@@ -181,14 +182,17 @@ def run_one(root: Path, job: Job, connection: list[str], env: dict[str, str], co
     if stopping.is_set():  # terminated by a stopping runner: no result, the session resumes
         raise Interrupted(f"{job.name}: stopped")
     wall = time.monotonic() - started
-    summary, error = None, None
-    if proc.returncode == 0:
-        printed = json.loads(stdout)
-        summary = printed.get("summary", printed)
+    status, summary, error = proc.returncode, None, None
+    if status == 0:
+        try:
+            printed = json.loads(stdout)
+            summary = printed.get("summary", printed)
+        except (ValueError, AttributeError):  # a failure of the job, not of the evaluation
+            status, error = 1, f"exit 0 but its output is not a JSON object: {stdout[:200]!r}"
     else:
         lines = [line for line in stderr.splitlines() if line.strip()]
-        error = lines[-1] if lines else f"exit {proc.returncode} and nothing on stderr"
-    result = JobResult(job, proc.returncode, wall, code, summary, error)
+        error = lines[-1] if lines else f"exit {status} and nothing on stderr"
+    result = JobResult(job, status, wall, code, summary, error)
     write_atomic(result_path(root, job), json.dumps(result.to_dict(), indent=1, sort_keys=True,
                                                     default=str) + "\n")
     return result

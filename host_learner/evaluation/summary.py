@@ -163,9 +163,10 @@ def entry_summary(root: Path, jobs: list[Job]) -> dict[str, Any]:
     walls = [r.wall_s for r, _ in finished]
     return {
         "command": list(jobs[0].command), "args": list(jobs[0].args), "rig": dict(jobs[0].rig),
+        "grid": jobs[0].grid or None,
         "seeds": [job.seed for job in jobs], "finished": len(finished), "failed": failed,
         "not_run": missing,
-        "commits": sorted({str(r.code.get("commit")) for r, _ in finished}),
+        "commits": sorted({str(r.code["commit"]) for r, _ in finished if r.code.get("commit")}),
         "wall_s": {"median": stats.median(walls), "total": float(np.sum(walls))} if walls else None,
         "numbers": {key: describe(values) for key, values in samples.items()},
         "samples": samples,

@@ -31,7 +31,7 @@ ROWS: dict[str, list[tuple[str, str]]] = {
         ("share_near_limits/knee", "knee"),
     ],
     "perturb": [
-        ("median_return_cycles", "return time to within 1°, median over struck runs, cycles"),
+        ("median_return_cycles", "return time to within 1°, median over the runs that returned, cycles"),
         ("share_returned", "share of struck runs that returned"),
         ("max_multiplier", "largest Floquet multiplier"),
         ("stable", "sessions with every multiplier below 1"),
@@ -45,6 +45,8 @@ def cell(number: dict[str, Any] | None, digits: int = 3) -> str:
         return "–"
     if "true" in number:
         return f"{number['true']} of {number['n']}"
+    if number["ci95"] is None:
+        return f"{number['median']:.{digits}g} ({number['n']})"
     low, high = number["ci95"]
     return f"{number['median']:.{digits}g} [{low:.{digits}g}, {high:.{digits}g}] ({number['n']})"
 
@@ -77,15 +79,16 @@ def track_rows(entries: dict[str, Any], names: list[str]) -> list[tuple[str, str
     return [(k, f"RMSE {k.split('/', 1)[1].replace('/', ', ')}, deg") for k in keys]
 
 
-def grid_claims(entries: dict[str, Any]) -> str:
-    """In how many grid cells each treadmill claim holds: every run crossed; exploitation
-    improved (median gain > 0); refinement helped (median final best above the cell's
-    no-refine arm's)."""
-    cells = sorted({name.split("/", 2)[2] for name in entries if name.startswith("grid/")})
+def grid_claims(entries: dict[str, Any], grid: str = "grid") -> str:
+    """In how many cells of a treadmill grid each claim holds: every run crossed;
+    exploitation improved (median gain > 0); refinement helped (median final best above
+    the cell's `no-refine` arm's). Cells are `<grid>/<arm>/<cell>`."""
+    cells = sorted({name.split("/", 2)[2] for name in entries
+                    if name.startswith(f"{grid}/") and name.count("/") >= 2})
     counts = {"every run crossed 64 mm": [0, 0], "exploitation improved the best (median gain > 0)": [0, 0],
               "refinement helped (median final best above no-refine's)": [0, 0]}
     for c in cells:
-        default, plain = entries.get(f"grid/default/{c}"), entries.get(f"grid/no-refine/{c}")
+        default, plain = entries.get(f"{grid}/default/{c}"), entries.get(f"{grid}/no-refine/{c}")
         if default and default["finished"] == len(default["seeds"]):
             n = default["numbers"]
             counts["every run crossed 64 mm"][1] += 1
@@ -108,8 +111,11 @@ def markdown(summary: dict[str, Any]) -> str:
     """Every table of the module docstring, headed by its command."""
     entries = summary["entries"]
     by_command: dict[str, list[str]] = {}
+    grids: dict[str, str] = {}
     for name, entry in entries.items():
-        if not name.startswith("grid/"):
+        if entry.get("grid"):
+            grids[entry["grid"]] = " ".join(entry["command"])
+        else:
             by_command.setdefault(" ".join(entry["command"]), []).append(name)
     parts = []
     for command, names in by_command.items():
@@ -120,6 +126,10 @@ def markdown(summary: dict[str, Any]) -> str:
         else:
             rows = ROWS[command]
         parts.append(f"### {command}\n\n{table(entries, names, rows)}")
-    if any(name.startswith("grid/") for name in entries):
-        parts.append(f"### plant grid\n\n{grid_claims(entries)}")
+    for grid, command in grids.items():
+        if command == "treadmill":
+            parts.append(f"### grid {grid}\n\n{grid_claims(entries, grid)}")
+        else:
+            parts.append(f"### grid {grid}\n\nA grid of `{command}`: its cells are in evaluation.json "
+                         "(a claims table is drawn for treadmill grids).")
     return "\n\n".join(parts) + "\n"
