@@ -18,6 +18,7 @@ from scipy import stats
 from host_learner.evaluation.plan import Job, PlanError, read_plan
 from host_learner.evaluation.runner import JobResult, check_commit
 from host_learner.evaluation.statistics import median_ci, spearman
+from host_learner.evaluation.summary import paired_budget
 from host_learner.evaluation.tables import grid_claims
 from tests.daemon_proc import g2p_argv
 
@@ -154,6 +155,14 @@ def test_statistics_median_interval_and_rank_correlation() -> None:
     y = np.round(x + rng.normal(size=40), 1)  # ties on one side
     assert spearman(x, y) == pytest.approx(stats.spearmanr(x, y).statistic, abs=1e-12)
     assert spearman([1, 2], [2, 1]) is None and spearman([1, 1, 1], [1, 2, 3]) is None
+
+
+def test_an_arm_is_compared_with_the_defaults_at_their_budget_of_attempts_seed_by_seed() -> None:
+    reference = {"samples": {"seed": [1, 2], "best_so_far_mm": [[5.0, 9.0], [1.0, 2.0, 3.0, 4.0]]}}
+    arm = {"samples": {"seed": [2, 1, 3], "best_so_far_mm": [[0.0, 7.0, 7.0, 8.0, 20.0],
+                                                            [3.0, 3.0, 30.0], [50.0]]}}
+    # seed 2: 4 attempts in the default run, 8.0 by then; seed 1: 2 attempts, 3.0; seed 3 unpaired
+    assert paired_budget(arm, reference) == [8.0, 3.0]
 
 
 def test_the_grid_claims_count_the_cells_they_hold_in() -> None:

@@ -6,7 +6,10 @@ of its numbers as a median with a 95 % bootstrap interval over what it is a samp
                      best (mm), the best run, the final map's replay of the best (mm), and
                      Fig. 4b's number: within a run, Spearman's rank correlation of each
                      attempt's reward with its mean power, over every attempt and over
-                     those at or above the threshold (the attempts Fig. 4b plots)
+                     those at or above the threshold (the attempts Fig. 4b plots); and for
+                     an arm beside `<family>/default`, the best it had reached within the
+                     default run's number of attempts on the same seed (a budget-matched
+                     comparison: the ablations run longer)
     air single       over replicates (Task A): the m.s.e. of each attempt (deg²), its change
                      from the first to the last, the share that ended below their first, and
                      the Levenberg–Marquardt epochs of each training
@@ -35,6 +38,7 @@ import numpy as np
 from host_learner.evaluation.plan import Job, Plan
 from host_learner.evaluation.runner import JobResult, read_result
 from host_learner.evaluation.statistics import median_ci, spearman
+from host_learner.report.stats import best_so_far
 from protocol.versions import code_commit, machine
 
 SUMMARY_FORMAT = 1
@@ -54,6 +58,8 @@ def treadmill_samples(results: list[tuple[JobResult, Path]]) -> Samples:
         out["best_reward_mm"].append(s.get("best_reward_mm"))
         out["replay_final_map_mm"].append(((s.get("replay") or {}).get("final_map") or {}).get("reward_mm"))
         rewards, power = attempts_reward_power(session)
+        out.setdefault("seed", []).append(result.job.seed)
+        out.setdefault("best_so_far_mm", []).append(best_so_far(rewards).tolist() if rewards else [])
         out["reward_power_spearman"].append(spearman(rewards, power))
         threshold = s.get("threshold_mm", 64.0)
         above = [(r, p) for r, p in zip(rewards, power, strict=True) if r >= threshold]
@@ -135,6 +141,23 @@ SAMPLERS: dict[tuple[str, ...], Callable[[list[tuple[JobResult, Path]]], Samples
 }
 
 
+#: Samples kept for pairing and figures, not summarised themselves.
+UNSUMMARISED = ("seed", "best_so_far_mm")
+
+
+def paired_budget(entry: dict[str, Any], reference: dict[str, Any]) -> list[float]:
+    """Per seed both treadmill entries ran: the best reward `entry`'s run had reached after
+    as many attempts as `reference`'s run made in all (mm) — an arm compared with the
+    defaults at the defaults' budget of attempts."""
+    theirs = dict(zip(reference["samples"]["seed"], reference["samples"]["best_so_far_mm"], strict=True))
+    out = []
+    for seed, curve in zip(entry["samples"]["seed"], entry["samples"]["best_so_far_mm"], strict=True):
+        budget = len(theirs.get(seed, []))
+        if budget and curve:
+            out.append(curve[min(budget, len(curve)) - 1])
+    return out
+
+
 def describe(values: list[Any]) -> dict[str, Any]:
     """A sample's statistics: for booleans the count true of those known, else median_ci
     (None values left out) with the range."""
@@ -168,7 +191,7 @@ def entry_summary(root: Path, jobs: list[Job]) -> dict[str, Any]:
         "not_run": missing,
         "commits": sorted({str(r.code["commit"]) for r, _ in finished if r.code.get("commit")}),
         "wall_s": {"median": stats.median(walls), "total": float(np.sum(walls))} if walls else None,
-        "numbers": {key: describe(values) for key, values in samples.items()},
+        "numbers": {key: describe(values) for key, values in samples.items() if key not in UNSUMMARISED},
         "samples": samples,
     }
 
@@ -181,6 +204,12 @@ def evaluation_summary(root: Path, plan: Plan, wall_s: float | None) -> dict[str
     for job in plan.jobs:
         by_entry.setdefault(job.entry, []).append(job)
     entries = {name: entry_summary(root, jobs) for name, jobs in by_entry.items()}
+    for name, entry in entries.items():  # treadmill arms at the defaults' budget of attempts
+        family, _, arm = name.rpartition("/")
+        reference = entries.get(f"{family}/default")
+        if (entry["command"] == ["treadmill"] and reference is not None and arm != "default"
+                and entry["finished"] and reference["finished"]):
+            entry["numbers"]["best_within_default_budget_mm"] = describe(paired_budget(entry, reference))
     finished = [(p.stat().st_mtime, read_result(root, job)) for job in plan.jobs
                 if (p := root / f"{job.name}.json").is_file()]
     span = (max(t for t, _ in finished) - min(t - r.wall_s for t, r in finished if r is not None)

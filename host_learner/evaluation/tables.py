@@ -15,6 +15,7 @@ ROWS: dict[str, list[tuple[str, str]]] = {
         ("best_attempt", "attempt of the best reward"),
         ("exploit_gain_mm", "exploitation gain, mm"),
         ("best_reward_mm", "final best reward, mm"),
+        ("best_within_default_budget_mm", "best within the default run's attempts (same seed), mm"),
         ("replay_final_map_mm", "best features through the final map, mm"),
         ("reward_power_spearman", "rank correlation of reward with mean power, every attempt"),
         ("reward_power_spearman_above", "the same, attempts ≥ 64 mm (Fig. 4b)"),
