@@ -129,8 +129,8 @@ def markdown(summary: dict[str, Any]) -> str:
         parts.append(f"### {command}\n\n{table(entries, names, rows)}")
     for grid, command in grids.items():
         if command == "treadmill":
-            parts.append(f"### grid {grid}\n\n{grid_claims(entries, grid)}")
+            parts.append(f"### {grid} (a grid of treadmill rigs)\n\n{grid_claims(entries, grid)}")
         else:
-            parts.append(f"### grid {grid}\n\nA grid of `{command}`: its cells are in evaluation.json "
+            parts.append(f"### {grid}\n\nA grid of `{command}`: its cells are in evaluation.json "
                          "(a claims table is drawn for treadmill grids).")
     return "\n\n".join(parts) + "\n"
