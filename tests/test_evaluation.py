@@ -18,7 +18,7 @@ from scipy import stats
 from host_learner.evaluation.plan import Job, PlanError, read_plan
 from host_learner.evaluation.runner import JobResult, check_commit
 from host_learner.evaluation.statistics import median_ci, spearman
-from host_learner.evaluation.summary import paired_budget
+from host_learner.evaluation.summary import cycles_to_half, paired_budget
 from host_learner.evaluation.tables import grid_claims
 from tests.daemon_proc import g2p_argv
 
@@ -163,6 +163,12 @@ def test_an_arm_is_compared_with_the_defaults_at_their_budget_of_attempts_seed_b
                                                             [3.0, 3.0, 30.0], [50.0]]}}
     # seed 2: 4 attempts in the default run, 8.0 by then; seed 1: 2 attempts, 3.0; seed 3 unpaired
     assert paired_budget(arm, reference) == [8.0, 3.0]
+
+
+def test_a_strike_has_halved_when_the_median_deviation_falls_below_half_the_struck_cycles() -> None:
+    assert cycles_to_half([17.2, 7.1, 2.4, 1.1]) == 1
+    assert cycles_to_half([10.0, 6.0, 5.0, 4.0]) == 3
+    assert cycles_to_half([10.0, 9.0]) is None and cycles_to_half([]) is None
 
 
 def test_the_grid_claims_count_the_cells_they_hold_in() -> None:

@@ -19,7 +19,9 @@ of its numbers as a median with a 95 % bootstrap interval over what it is a samp
     air track        over seeds: RMSE per trajectory and joint (deg)
     air coverage     over seeds: the share of babbling samples within 5 % of a joint limit
     perturb          over seeds: the median return time (cycles), the share of struck runs
-                     that returned within the tolerance, the largest Floquet multiplier
+                     that returned within the tolerance, the cycles until the median
+                     deviation halves, the deviation before the strike (deg), the largest
+                     Floquet multiplier
 
 Written to `<out>/evaluation.json` with the plan, the commits the jobs ran at, the code
 that summarised them (`summarised_by`) and the machine; `g2p sweep all` prints its table.
@@ -118,17 +120,28 @@ def coverage_samples(results: list[tuple[JobResult, Path]]) -> Samples:
 
 
 def perturb_samples(results: list[tuple[JobResult, Path]]) -> Samples:
-    out: Samples = {key: [] for key in ("median_return_cycles", "share_returned", "max_multiplier",
-                                        "stable")}
+    out: Samples = {key: [] for key in ("median_return_cycles", "share_returned", "cycles_to_half",
+                                        "pre_strike_deviation_deg", "max_multiplier", "stable")}
     for result, _ in results:
         s = result.summary or {}
         out["median_return_cycles"].append(s.get("median_return_cycles"))
+        out["cycles_to_half"].append(cycles_to_half(s.get("median_deviation_from_struck_cycle_deg") or []))
+        out["pre_strike_deviation_deg"].append(s.get("median_pre_strike_deviation_deg"))
         runs = s.get("runs") or 0
         out["share_returned"].append(s.get("runs_returned", 0) / runs if runs else None)
         stability = s.get("stability") or {}
         out["max_multiplier"].append(stability.get("max_multiplier"))
         out["stable"].append(stability.get("stable"))
     return out
+
+
+def cycles_to_half(deviation: list[float]) -> int | None:
+    """Whole cycles after the struck one until the median deviation from the steady cycle
+    is below half its value in the struck cycle (a reading of the paper's "returned within
+    about one cycle", which states no tolerance); None if it never is."""
+    if not deviation:
+        return None
+    return next((k for k, d in enumerate(deviation) if k and d < deviation[0] / 2), None)
 
 
 SAMPLERS: dict[tuple[str, ...], Callable[[list[tuple[JobResult, Path]]], Samples]] = {

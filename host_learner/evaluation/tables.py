@@ -34,6 +34,8 @@ ROWS: dict[str, list[tuple[str, str]]] = {
     "perturb": [
         ("median_return_cycles", "return time to within 1°, median over the runs that returned, cycles"),
         ("share_returned", "share of struck runs that returned"),
+        ("cycles_to_half", "cycles after the strike until the median deviation halves"),
+        ("pre_strike_deviation_deg", "deviation from the steady cycle before the strike, deg"),
         ("max_multiplier", "largest Floquet multiplier"),
         ("stable", "sessions with every multiplier below 1"),
     ],
