@@ -162,7 +162,7 @@ def test_an_arm_is_compared_with_the_defaults_at_their_budget_of_attempts_seed_b
     arm = {"samples": {"seed": [2, 1, 3], "best_so_far_mm": [[0.0, 7.0, 7.0, 8.0, 20.0],
                                                             [3.0, 3.0, 30.0], [50.0]]}}
     # seed 2: 4 attempts in the default run, 8.0 by then; seed 1: 2 attempts, 3.0; seed 3 unpaired
-    assert paired_budget(arm, reference) == [8.0, 3.0]
+    assert paired_budget(arm, reference) == [(8.0, 4.0), (3.0, 9.0)]
 
 
 def test_a_strike_has_halved_when_the_median_deviation_falls_below_half_the_struck_cycles() -> None:

@@ -158,16 +158,16 @@ SAMPLERS: dict[tuple[str, ...], Callable[[list[tuple[JobResult, Path]]], Samples
 UNSUMMARISED = ("seed", "best_so_far_mm")
 
 
-def paired_budget(entry: dict[str, Any], reference: dict[str, Any]) -> list[float]:
-    """Per seed both treadmill entries ran: the best reward `entry`'s run had reached after
-    as many attempts as `reference`'s run made in all (mm) — an arm compared with the
-    defaults at the defaults' budget of attempts."""
+def paired_budget(entry: dict[str, Any], reference: dict[str, Any]) -> list[tuple[float, float]]:
+    """Per seed both treadmill entries ran: (the best reward `entry`'s run had reached after
+    as many attempts as `reference`'s run made in all, `reference`'s final best), mm — an
+    arm compared with the defaults at the defaults' budget of attempts."""
     theirs = dict(zip(reference["samples"]["seed"], reference["samples"]["best_so_far_mm"], strict=True))
     out = []
     for seed, curve in zip(entry["samples"]["seed"], entry["samples"]["best_so_far_mm"], strict=True):
         budget = len(theirs.get(seed, []))
         if budget and curve:
-            out.append(curve[min(budget, len(curve)) - 1])
+            out.append((curve[min(budget, len(curve)) - 1], theirs[seed][-1]))
     return out
 
 
@@ -222,7 +222,11 @@ def evaluation_summary(root: Path, plan: Plan, wall_s: float | None) -> dict[str
         reference = entries.get(f"{family}/default")
         if (entry["command"] == ["treadmill"] and reference is not None and arm != "default"
                 and entry["finished"] and reference["finished"]):
-            entry["numbers"]["best_within_default_budget_mm"] = describe(paired_budget(entry, reference))
+            pairs = paired_budget(entry, reference)
+            entry["numbers"]["best_within_default_budget_mm"] = describe([mine for mine, _ in pairs])
+            entry["numbers"]["seeds_above_default_within_budget"] = {
+                "above": sum(m > d for m, d in pairs), "equal": sum(m == d for m, d in pairs),
+                "below": sum(m < d for m, d in pairs), "n": len(pairs)}
     finished = [(p.stat().st_mtime, read_result(root, job)) for job in plan.jobs
                 if (p := root / f"{job.name}.json").is_file()]
     span = (max(t for t, _ in finished) - min(t - r.wall_s for t, r in finished if r is not None)

@@ -16,6 +16,7 @@ ROWS: dict[str, list[tuple[str, str]]] = {
         ("exploit_gain_mm", "exploitation gain, mm"),
         ("best_reward_mm", "final best reward, mm"),
         ("best_within_default_budget_mm", "best within the default run's attempts (same seed), mm"),
+        ("seeds_above_default_within_budget", "seeds on which that beats the default run's best"),
         ("replay_final_map_mm", "best features through the final map, mm"),
         ("reward_power_spearman", "rank correlation of reward with mean power, every attempt"),
         ("reward_power_spearman_above", "the same, attempts ≥ 64 mm (Fig. 4b)"),
@@ -46,6 +47,8 @@ def cell(number: dict[str, Any] | None, digits: int = 3) -> str:
     """`median [low, high] (n)`, `k of n` for a count, `–` for nothing."""
     if not number or not number.get("n"):
         return "–"
+    if "above" in number:
+        return f"{number['above']} above, {number['equal']} equal, {number['below']} below"
     if "true" in number:
         return f"{number['true']} of {number['n']}"
     if number["ci95"] is None:
