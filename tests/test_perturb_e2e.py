@@ -32,11 +32,14 @@ def test_a_small_perturbation_experiment_writes_figures_and_summary(tmp_path: Pa
     try:
         assert daemon.keys is not None
         session_dir = tmp_path / "kick"
+        # the strike falls in cycle 6, after the start's transient (the paper drops the first
+        # 4 cycles): struck in cycle 4, seed 3's cycle (window 4) had the detector take the
+        # transient at the start of cycle 3 for the strike
         out = subprocess.run(g2p(
             "perturb", "--pi", daemon.endpoint, "--keys", str(daemon.keys.host_dir),
             "--pi-key", str(daemon.keys.daemon_public), "--session", str(session_dir),
             "--seed", "3", "--babble-s", "30", "--refinements", "2", "--runs", "3",
-            "--cycles", "8", "--strike-cycle", "4", "--window", "6", "8", "--bootstrap", "100",
+            "--cycles", "10", "--strike-cycle", "6", "--window", "8", "10", "--bootstrap", "100",
             "--impulse", "0.05", "--tolerance-deg", "3", "--json", "--quiet"),
             capture_output=True, text=True, timeout=600)
     finally:
@@ -54,7 +57,7 @@ def test_a_small_perturbation_experiment_writes_figures_and_summary(tmp_path: Pa
     # each strike was asked for inside its window, and the detector finds it in the recorded
     # angles at the tick it was asked for: the rig really struck the limb there
     first, last = summary["strike_window_ticks"]
-    assert (first, last) == (3 * 80 - 8, 3 * 80 - 1)
+    assert (first, last) == (5 * 80 - 8, 5 * 80 - 1)
     results = summary["run_results"]
     for r in results:
         assert first <= r["requested"]["tick"] <= last and r["requested"]["impulse_ns"] == 0.05
@@ -62,19 +65,19 @@ def test_a_small_perturbation_experiment_writes_figures_and_summary(tmp_path: Pa
         # the detector's precision is a tick (docs/results.md)
         assert abs(r["detected_tick"] - r["requested"]["tick"]) <= 1
         deviation = np.array(r["deviation_deg"])
-        assert len(deviation) == 8 and deviation[3] > 3 * deviation[5:].max()  # struck vs steady
+        assert len(deviation) == 10 and deviation[5] > 3 * deviation[7:].max()  # struck vs steady
         assert r["return_cycles"] is not None and 0 < r["return_cycles"] < 5
     assert summary["max_detection_error_ticks"] <= 1
     assert len({round(r["requested"]["direction_deg"], 6) for r in results}) == 3
     stability = summary["stability"]
-    assert stability["pairs"] == 3 * 2 and stability["window_cycles"] == [6, 8]
+    assert stability["pairs"] == 3 * 2 and stability["window_cycles"] == [8, 10]
     magnitudes = np.array(stability["multipliers"])
     assert magnitudes.shape == (100, 2) and np.all(np.isfinite(magnitudes))
     assert stability["max_multiplier"] == pytest.approx(magnitudes[:, 0].max())
     assert stability["stable"] == bool(magnitudes[:, 0].max() < 1)
     # the analysis reruns on the stored runs alone and gives the same multipliers
     angles = load_angles(Session.open(session_dir), ids)
-    again = poincare.analyse(angles, 80, (6, 8), bootstrap=100)
+    again = poincare.analyse(angles, 80, (8, 10), bootstrap=100)
     assert np.allclose(again.magnitudes, magnitudes)
     # and so does `g2p perturb analyse`, which writes nothing; a looser tolerance returns
     # no later; a window the runs do not hold and a session of another kind are one line
