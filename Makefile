@@ -30,7 +30,7 @@ setup-demo: ## create .venv with only what the demo needs (host, sim)
 system-packages: ## the Debian packages the tests need (sshd, rsync, sudo, systemd-analyze; EGL for MuJoCo; chromium)
 	@sh deploy/system-packages.sh
 
-test: setup system-packages ## the full suite, end-to-end tests included (about 11 min on 2 cores)
+test: setup system-packages ## the full suite, end-to-end tests included (about 12 min on 2 cores)
 	$(PYTEST) --dist loadgroup -q
 
 test-fast: setup ## the quick loop: all but the slow tests, stops at the first failure (~40 s, 2 idle cores)
