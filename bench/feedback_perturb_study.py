@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from bench.common import machine
-from bench.feedback_study import _numbers, _seeds, condition_of, loop_tag, run_jobs
+from bench.feedback_study import _numbers, _seeds, condition_of, feedback_args, loop_tag, run_jobs
 from host_learner.evaluation.statistics import median_ci
 
 BABBLE_S = 300.0
@@ -70,12 +70,10 @@ class PerturbJob:
         return f"perturb-{loop_tag(self.delay_ms)}-s{self.seed}"
 
     def argv(self, connection: list[str], root: Path) -> list[str]:
-        feedback = [] if self.delay_ms is None else ["--feedback", "pid", "--delay-ms",
-                                                     f"{self.delay_ms:g}"]
         return [sys.executable, "-m", "host_learner.cli", "air", "perturb", *connection,
                 "--session", str(root / self.name), "--seed", str(self.seed),
                 "--babble-s", f"{self.babble_s:g}", "--refinements", str(self.refinements),
-                "--runs", str(self.runs), *feedback, "--quiet", "--json"]
+                "--runs", str(self.runs), *feedback_args(self.delay_ms), "--quiet", "--json"]
 
     def numbers(self, summary: dict[str, Any]) -> dict[str, Any]:
         """What the study keeps of the session's summary."""

@@ -53,6 +53,11 @@ def loop_tag(delay_ms: float | None) -> str:
     return "open" if delay_ms is None else f"fb{delay_ms:g}"
 
 
+def feedback_args(delay_ms: float | None) -> list[str]:
+    """A condition's `g2p` options: none open loop, else the default PID and the delay."""
+    return [] if delay_ms is None else ["--feedback", "pid", "--delay-ms", f"{delay_ms:g}"]
+
+
 @dataclass(frozen=True)
 class Job:
     """One session of the study."""
@@ -73,11 +78,9 @@ class Job:
     def argv(self, connection: list[str], root: Path) -> list[str]:
         command = ["track", "--repeats", "1"] if self.study == "track" else \
             ["air", "single", "--replicates", "1", "--attempts", "5"]
-        feedback = [] if self.delay_ms is None else ["--feedback", "pid", "--delay-ms",
-                                                     f"{self.delay_ms:g}"]
         return [sys.executable, "-m", "host_learner.cli", *command, *connection,
                 "--session", str(root / self.name), "--seed", str(self.seed),
-                "--babble-s", f"{self.babble_s:g}", *feedback, "--quiet", "--json"]
+                "--babble-s", f"{self.babble_s:g}", *feedback_args(self.delay_ms), "--quiet", "--json"]
 
     def numbers(self, summary: dict[str, Any]) -> dict[str, Any]:
         """What the study keeps of the session's summary."""
