@@ -11,8 +11,6 @@ from typing import Any
 import numpy as np
 
 from host_learner.evaluation.plan import Plan
-from host_learner.evaluation.runner import read_result
-from host_learner.evaluation.statistics import median_ci
 from host_learner.report.plots import new_figure, save
 from host_learner.report.summary import attempt_events, treadmill_summary
 from host_learner.report.sweep_report import power_figure, run_label, stairs_figure
@@ -35,7 +33,7 @@ def write_figures(root: Path, plan: Plan, summary: dict[str, Any]) -> list[Path]
         if entry["finished"] and not entry.get("grid"):  # a grid's cells are its tables' matter
             by_command.setdefault(" ".join(entry["command"]), []).append(name)
     for name in by_command.get("treadmill", []):
-        runs = treadmill_runs(root, plan, name)
+        runs = treadmill_runs(root, plan, name, entries[name])
         stem = name.replace("/", "-")
         written.append(stairs_figure(runs, THRESHOLD_MM, out / f"{stem}-best_so_far.png"))
         written.append(power_figure(runs, THRESHOLD_MM, out / f"{stem}-reward_power.png"))
@@ -52,28 +50,30 @@ def write_figures(root: Path, plan: Plan, summary: dict[str, Any]) -> list[Path]
 Run = tuple[str, dict[str, Any], list[dict[str, Any]]]  #: label, summary, attempts
 
 
-def treadmill_runs(root: Path, plan: Plan, entry: str) -> list[Run]:
-    """(run label, summary, attempts) of each finished run of a treadmill entry, labelled
-    A, B, … in seed order, as a sweep's report labels its runs."""
+def treadmill_runs(root: Path, plan: Plan, entry: str, summary: dict[str, Any]) -> list[Run]:
+    """(run label, summary, attempts) of each finished run of a treadmill entry (its
+    `summary` in the evaluation's), labelled A, B, … in seed order, as a sweep's report
+    labels its runs."""
+    unfinished = {f["seed"] for f in summary["failed"]} | set(summary["not_run"])
     runs = []
     jobs = [job for job in plan.jobs if job.entry == entry]
     for index, job in enumerate(jobs):
         folder = root / job.name
-        result = read_result(root, job)
-        if result is not None and result.exit == 0 and (folder / SESSION_NAME).is_file():
+        if job.seed not in unfinished and (folder / SESSION_NAME).is_file():
             session = Session.open(folder)
             runs.append((run_label(index), treadmill_summary(session), attempt_events(session)))
     return runs
 
 
-def _dots(ax: Any, position: float, values: list[float], colour: str) -> None:
-    """Each value a dot (jittered sideways), the median a bar and its 95 % interval a line."""
-    known = [v for v in values if v is not None]
+def _dots(ax: Any, position: float, entry: dict[str, Any], key: str, colour: str) -> None:
+    """Each of an entry's values of `key` a dot (jittered sideways), the summary's median a
+    bar and its 95 % interval a line."""
+    known = [v for v in entry["samples"][key] if v is not None]
     if not known:
         return
     jitter = np.random.default_rng(0).uniform(-0.12, 0.12, len(known))
     ax.plot(position + jitter, known, "o", color=colour, ms=4, alpha=0.7)
-    described = median_ci(known)
+    described = entry["numbers"][key]
     ax.plot([position - 0.25, position + 0.25], [described["median"]] * 2, color="black", lw=2)
     if described["ci95"] is not None:
         ax.plot([position, position], described["ci95"], color="black", lw=1)
@@ -84,9 +84,8 @@ def treadmill_arms_figure(entries: dict[str, Any], arms: list[str], path: Path) 
     fig, (left, right) = new_figure(11.0, 4.8, cols=2)
     labels = []
     for i, name in enumerate(arms):
-        samples = entries[name]["samples"]
-        _dots(left, i, samples["attempts_to_cross"], "tab:blue")
-        _dots(right, i, samples["best_reward_mm"], "tab:green")
+        _dots(left, i, entries[name], "attempts_to_cross", "tab:blue")
+        _dots(right, i, entries[name], "best_reward_mm", "tab:green")
         crossed = entries[name]["numbers"]["crossed"]
         labels.append(f"{name.split('/', 1)[-1]}\n{crossed['true']}/{crossed['n']} crossed")
     for ax, label in ((left, "attempts to cross 64 mm (runs that crossed)"),

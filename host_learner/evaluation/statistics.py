@@ -33,21 +33,11 @@ def median_ci(values: Sequence[float], *, resamples: int = RESAMPLES, seed: int 
 def spearman(x: Sequence[float], y: Sequence[float]) -> float | None:
     """Spearman's rank correlation of x and y (ties get their mean rank); None when fewer
     than 3 pairs or either side is constant."""
+    from scipy.stats import spearmanr
+
     a, b = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     if len(a) != len(b):
         raise ValueError(f"{len(a)} x values against {len(b)} y values")
     if len(a) < 3 or np.ptp(a) == 0 or np.ptp(b) == 0:
         return None
-    ra, rb = _ranks(a), _ranks(b)
-    return float(np.corrcoef(ra, rb)[0, 1])
-
-
-def _ranks(values: np.ndarray) -> np.ndarray:
-    order = np.argsort(values, kind="stable")
-    ranks = np.empty(len(values))
-    ranks[order] = np.arange(1, len(values) + 1)
-    for value in np.unique(values):  # ties: the mean of their ranks
-        tied = values == value
-        if tied.sum() > 1:
-            ranks[tied] = ranks[tied].mean()
-    return ranks
+    return float(spearmanr(a, b).statistic)

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from host_learner.evaluation.plan import Job, Plan
-from host_learner.evaluation.runner import JobResult, read_result
+from host_learner.evaluation.runner import JobResult, read_result, result_path
 from host_learner.evaluation.statistics import median_ci, spearman
 from host_learner.report.stats import best_so_far
 from protocol.versions import code_commit, machine
@@ -183,12 +183,13 @@ def describe(values: list[Any]) -> dict[str, Any]:
     return described
 
 
-def entry_summary(root: Path, jobs: list[Job]) -> dict[str, Any]:
-    """One entry's counts and statistics (module docstring)."""
+def entry_summary(root: Path, jobs: list[Job], results: dict[str, JobResult | None]) -> dict[str, Any]:
+    """One entry's counts and statistics (module docstring), from the jobs' `results`
+    (by job name, None for a job not run)."""
     finished: list[tuple[JobResult, Path]] = []
     failed, missing = [], []
     for job in jobs:
-        result = read_result(root, job)
+        result = results[job.name]
         if result is None:
             missing.append(job.seed)
         elif result.exit != 0:
@@ -216,7 +217,8 @@ def evaluation_summary(root: Path, plan: Plan, wall_s: float | None) -> dict[str
     by_entry: dict[str, list[Job]] = {}
     for job in plan.jobs:
         by_entry.setdefault(job.entry, []).append(job)
-    entries = {name: entry_summary(root, jobs) for name, jobs in by_entry.items()}
+    results = {job.name: read_result(root, job) for job in plan.jobs}
+    entries = {name: entry_summary(root, jobs, results) for name, jobs in by_entry.items()}
     for name, entry in entries.items():  # treadmill arms at the defaults' budget of attempts
         family, _, arm = name.rpartition("/")
         reference = entries.get(f"{family}/default")
@@ -227,10 +229,9 @@ def evaluation_summary(root: Path, plan: Plan, wall_s: float | None) -> dict[str
             entry["numbers"]["seeds_above_default_within_budget"] = {
                 "above": sum(m > d for m, d in pairs), "equal": sum(m == d for m, d in pairs),
                 "below": sum(m < d for m, d in pairs), "n": len(pairs)}
-    finished = [(p.stat().st_mtime, read_result(root, job)) for job in plan.jobs
-                if (p := root / f"{job.name}.json").is_file()]
-    span = (max(t for t, _ in finished) - min(t - r.wall_s for t, r in finished if r is not None)
-            if finished else None)
+    ended = [(result_path(root, job).stat().st_mtime, result) for job in plan.jobs
+             if (result := results[job.name]) is not None]
+    span = max(t for t, _ in ended) - min(t - r.wall_s for t, r in ended) if ended else None
     commits = sorted({c for e in entries.values() for c in e["commits"]})
     return {"format": SUMMARY_FORMAT, "kind": "evaluation", "plan": plan.text, "commits": commits,
             "summarised_by": code_commit(), "machine": machine(), "wall_s": wall_s,
